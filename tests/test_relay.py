@@ -1,0 +1,225 @@
+"""RelayPolicy (eq. 4) and StepwiseInjectionPolicy on mock envs."""
+
+import functools
+
+import pytest
+import torch
+from mocks import BadHeuristic, ConstantPolicy, make_mock_env
+from scipy import stats
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+from torchrl.envs import ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_sherpa import ACTOR, HEURISTIC, RelayPolicy, StepwiseInjectionPolicy
+from torchrl_sherpa.relay import HeuristicOutputError, draw_switch_points
+
+L = 50
+
+
+def make_relay(n=2, seed=0, max_steps=L, heuristic=None):
+    g = torch.Generator().manual_seed(seed)
+    return RelayPolicy(
+        ConstantPolicy(-0.5), heuristic or ConstantPolicy(0.5), num_segments=n,
+        max_episode_steps=max_steps, generator=g,
+    )
+
+
+def rollout(relay, batch, steps, terminate_at=None):
+    env = make_mock_env((batch,), max_steps=L, terminate_at=terminate_at)
+    env.append_transform(relay.make_tensordict_primer())
+    return env.rollout(steps, relay, break_when_any_done=False)
+
+
+def episodes(td):
+    """Splits a [B, T] rollout into per-episode source sequences (lists of ints)."""
+    out = []
+    src = td["relay_source"].squeeze(-1)
+    init = td["is_init"].squeeze(-1)
+    for b in range(src.shape[0]):
+        starts = init[b].nonzero().flatten().tolist() + [src.shape[1]]
+        for s, e in zip(starts[:-1], starts[1:]):
+            out.append(src[b, s:e])
+    return out
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 10])
+def test_exactly_n_minus_1_switches_per_full_episode(n):
+    td = rollout(make_relay(n), batch=64, steps=3 * L)
+    eps = episodes(td)
+    assert len(eps) == 64 * 3
+    for ep in eps:
+        assert ep.numel() == L
+        switches = int((ep[1:] != ep[:-1]).sum())
+        assert switches == n - 1
+    # the action follows the source: -0.5 actor, +0.5 heuristic
+    act = td["action"][..., 0]
+    src = td["relay_source"].squeeze(-1)
+    assert torch.equal(act > 0, src == HEURISTIC)
+
+
+def test_n1_hands_whole_episode_to_one_random_policy():
+    eps = episodes(rollout(make_relay(1, seed=3), batch=200, steps=L))
+    firsts = torch.stack([ep[0] for ep in eps])
+    assert all(bool((ep == ep[0]).all()) for ep in eps)
+    assert 70 < int(firsts.sum()) < 130
+
+
+def test_switch_point_uniform_and_first_source_half():
+    td = rollout(make_relay(2, seed=1), batch=500, steps=4 * L)
+    eps = episodes(td)
+    assert len(eps) == 2000
+    ts = torch.tensor([int((ep[1:] != ep[:-1]).nonzero()[0]) + 1 for ep in eps])
+    assert int(ts.min()) >= 1 and int(ts.max()) <= L - 1
+    counts = torch.bincount(ts, minlength=L)[1:L].numpy()
+    assert counts.sum() == 2000
+    p = stats.chisquare(counts).pvalue  # H0: uniform over [1, l-1]
+    assert p > 1e-3, p
+    # a non-uniform draw is rejected by the same test (the test can fail)
+    skewed = torch.bincount((ts.float() ** 0.8).long().clamp(1, L - 1), minlength=L)[1:L].numpy()
+    assert stats.chisquare(skewed).pvalue < 1e-3
+    first = torch.stack([ep[0] for ep in eps]).float()
+    assert stats.binomtest(int(first.sum()), len(first), 0.5).pvalue > 1e-3
+
+
+def test_independent_across_batched_envs():
+    td = rollout(make_relay(2, seed=2), batch=4, steps=400 * L)
+    sw = td["relay_switches"][:, ::L, 0].float()  # [4, 400] switch point of each episode
+    first = td["relay_first"][:, ::L, 0].float()
+    for i in range(4):
+        for j in range(i + 1, 4):
+            assert abs(torch.corrcoef(torch.stack([sw[i], sw[j]]))[0, 1]) < 0.2
+            assert abs(torch.corrcoef(torch.stack([first[i], first[j]]))[0, 1]) < 0.2
+            assert float((sw[i] == sw[j]).float().mean()) < 0.1  # ~1/49 by chance
+
+
+def check_consistency(td):
+    """Source at each step = (first + #switches <= step) % 2, state constant within an episode."""
+    step = td["step_count"]
+    sw = td["relay_switches"]
+    first = td["relay_first"]
+    expected = (first + (sw <= step).sum(-1, keepdim=True)) % 2
+    assert torch.equal(expected, td["relay_source"])
+    init = td["is_init"].squeeze(-1)
+    same = (sw[..., 1:, :] == sw[..., :-1, :]).all(-1) & (first[..., 1:, :] == first[..., :-1, :]).all(-1)
+    assert bool(same[~init[..., 1:]].all())  # unchanged unless an episode starts
+
+
+def test_early_end_resets_only_that_env():
+    relay = make_relay(3, seed=4)
+    td = rollout(relay, batch=2, steps=L, terminate_at=[10, 0])
+    check_consistency(td)
+    assert td["is_init"][0, 10].item() and not td["is_init"][1, 10].item()
+    assert td["step_count"][0, 10].item() == 0
+    # env 0 drew anew at its reset; env 1 kept its draw
+    assert not torch.equal(td["relay_switches"][0, 9], td["relay_switches"][0, 10]) or not torch.equal(
+        td["relay_first"][0, 9], td["relay_first"][0, 10]
+    )
+    assert torch.equal(td["relay_switches"][1, 9], td["relay_switches"][1, 10])
+    # the new short episode's switch points are drawn over the full length [1, l-1]
+    assert int(td["relay_switches"][0, 10].max()) <= L - 1
+
+
+@pytest.mark.parametrize("batched_cls", [SerialEnv, ParallelEnv])
+def test_serial_and_parallel_envs(batched_cls):
+    relay = make_relay(2, seed=5)
+    env = batched_cls(3, functools.partial(make_mock_env, (), max_steps=L, terminate_at=13))
+    env = TransformedEnv(env, relay.make_tensordict_primer())
+    try:
+        td = env.rollout(2 * L, relay, break_when_any_done=False)
+    finally:
+        env.close()
+    check_consistency(td)
+    assert bool(td["is_init"][:, 13].all())  # early ends every 13 steps
+    assert len({tuple(x.tolist()) for x in td["relay_switches"][:, 0]}) > 1  # envs differ
+
+
+@pytest.mark.parametrize("auto", [True, False])
+def test_inside_a_collector(auto):
+    relay = make_relay(2, seed=6)
+    env = make_mock_env((2,), max_steps=L)
+    if not auto:
+        env.append_transform(relay.make_tensordict_primer())
+    col = Collector(env, relay, frames_per_batch=2 * L, total_frames=4 * L, auto_register_policy_transforms=auto or None)
+    batches = list(col)
+    col.shutdown()
+    td = torch.cat(batches, -1)
+    check_consistency(td)
+    for ep in episodes(td):
+        assert int((ep[1:] != ep[:-1]).sum()) == 1
+
+
+def test_deterministic_exploration_uses_actor_only():
+    relay = make_relay(2)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = rollout(relay, batch=8, steps=L)
+    assert bool((td["relay_source"] == ACTOR).all())
+    assert bool((td["action"] < 0).all())
+
+
+def test_seeded_generator_reproducible():
+    a = rollout(make_relay(3, seed=9), batch=4, steps=2 * L)["relay_source"]
+    b = rollout(make_relay(3, seed=9), batch=4, steps=2 * L)["relay_source"]
+    c = rollout(make_relay(3, seed=10), batch=4, steps=2 * L)["relay_source"]
+    assert torch.equal(a, b) and not torch.equal(a, c)
+
+
+def test_generator_state_in_state_dict():
+    r1 = make_relay(2, seed=1)
+    r1.generator.manual_seed(123)
+    sd = r1.state_dict()
+    r2 = make_relay(2, seed=2)
+    r2.load_state_dict(sd)
+    assert torch.equal(torch.rand(3, generator=r1.generator), torch.rand(3, generator=r2.generator))
+
+
+@pytest.mark.parametrize("n", [0, -1, 51, 2.5, True])
+def test_impossible_num_segments(n):
+    with pytest.raises(ValueError, match="num_segments"):
+        make_relay(n)
+
+
+def test_missing_init_tracker_and_primer():
+    relay = make_relay(2)
+    td = TensorDict({"observation": torch.zeros(2, 4), "step_count": torch.zeros(2, 1, dtype=torch.long)}, [2])
+    with pytest.raises(KeyError, match="InitTracker"):
+        relay(td)
+    td["is_init"] = torch.zeros(2, 1, dtype=torch.bool)
+    with pytest.raises(KeyError, match="make_tensordict_primer"):
+        relay(td)
+
+
+@pytest.mark.parametrize("mode,match", [("raise", "raised ZeroDivisionError"), ("shape", "shape"), ("nokey", "no 'action'")])
+def test_bad_heuristic_gets_a_clear_error(mode, match):
+    relay = make_relay(2, heuristic=BadHeuristic(mode))
+    with pytest.raises(HeuristicOutputError, match=match):
+        rollout(relay, batch=2, steps=5)
+
+
+def test_draw_switch_points_properties():
+    g = torch.Generator().manual_seed(0)
+    sp = draw_switch_points(1000, 10, L, g)
+    assert sp.shape == (1000, 9)
+    assert bool((sp[:, 1:] > sp[:, :-1]).all())  # sorted, distinct
+    assert int(sp.min()) >= 1 and int(sp.max()) <= L - 1
+    assert torch.equal(draw_switch_points(3, 1, L), torch.full((3, 1), L))
+    # n = l: every step of [1, l-1] is a switch point
+    assert torch.equal(draw_switch_points(2, L, L, g)[0], torch.arange(1, L))
+
+
+def test_stepwise_injection_rate_and_schedule():
+    pol = StepwiseInjectionPolicy(
+        ConstantPolicy(-0.5), ConstantPolicy(0.5), prob=0.3, generator=torch.Generator().manual_seed(0)
+    )
+    td = make_mock_env((100,), max_steps=L).rollout(L, pol, break_when_any_done=False)
+    rate = float((td["relay_source"] == HEURISTIC).float().mean())
+    assert abs(rate - 0.3) < 0.02  # 5000 draws: sd ~0.0065
+    assert torch.equal(td["action"][..., 0] > 0, td["relay_source"].squeeze(-1) == HEURISTIC)
+    sched = StepwiseInjectionPolicy(ConstantPolicy(-0.5), ConstantPolicy(0.5), prob=lambda f: 1.0 - f / 100)
+    assert sched.current_prob() == 1.0
+    sched.step(50)
+    assert sched.current_prob() == 0.5
+    sched.step(100)
+    assert sched.current_prob() == 0.0
+    with pytest.raises(ValueError):
+        StepwiseInjectionPolicy(ConstantPolicy(0), ConstantPolicy(0), prob=1.5)

@@ -1,0 +1,125 @@
+"""D_H / D_RL routing and the balanced sampler (eq. 2-3, 6-8)."""
+
+import pytest
+import torch
+from mocks import ConstantPolicy, make_mock_env
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+
+from torchrl_sherpa import HEURISTIC, RelayPolicy, SourceSplitReplayBuffer, make_source_buffers
+
+
+def batch_of(sources):
+    src = torch.as_tensor(sources).reshape(-1, 1)
+    n = src.shape[0]
+    return TensorDict({"obs": torch.arange(n).float().unsqueeze(-1), "relay_source": src}, [n])
+
+
+def make_rb(batch_size=8, **kw):
+    return SourceSplitReplayBuffer(*make_source_buffers(10_000, generator=torch.Generator().manual_seed(0)), batch_size, **kw)
+
+
+def test_routing_by_source():
+    rb = make_rb()
+    src = torch.randint(0, 2, (200,), generator=torch.Generator().manual_seed(1))
+    rb.extend(batch_of(src))
+    assert len(rb.heuristic_buffer) == int(src.sum())
+    assert len(rb.actor_buffer) == 200 - int(src.sum())
+    h = rb.heuristic_buffer[:]
+    a = rb.actor_buffer[:]
+    assert bool((h["relay_source"] == HEURISTIC).all()) and bool((a["relay_source"] == 0).all())
+    # the transitions themselves went where their source said
+    assert set(h["obs"].flatten().long().tolist()) == set(src.nonzero().flatten().tolist())
+
+
+def test_collector_batch_with_mask_and_time_dim():
+    rb = make_rb()
+    td = batch_of([1, 0, 1, 0, 1, 1]).reshape(2, 3)
+    td["collector", "mask"] = torch.tensor([[True, True, False], [True, True, True]])
+    rb.extend(td)
+    assert len(rb) == 5
+    assert len(rb.heuristic_buffer) == 3  # row 0 col 2 was masked out
+
+
+@pytest.mark.parametrize("batch", [2, 64, 512])
+def test_exact_split(batch):
+    rb = make_rb(batch)
+    rb.extend(batch_of([0] * 1000 + [1] * 300))
+    s = rb.sample()
+    assert s.shape == (batch,)
+    assert int((s["relay_source"] == HEURISTIC).sum()) == batch // 2
+
+
+@pytest.mark.parametrize("batch", [1, 3, 511])
+def test_odd_batch_is_refused(batch):
+    with pytest.raises(ValueError, match="even|>= 2"):
+        make_rb(batch)
+
+
+def test_shortfall_rule():
+    rb = make_rb(8)
+    rb.extend(batch_of([0] * 100 + [1] * 3))
+    assert rb.split_sizes() == (3, 5)
+    s = rb.sample()
+    assert int((s["relay_source"] == HEURISTIC).sum()) == 3
+    rb2 = make_rb(8)
+    rb2.extend(batch_of([0] * 100))
+    assert rb2.split_sizes() == (0, 8)
+    assert int((rb2.sample()["relay_source"] == HEURISTIC).sum()) == 0
+    rb3 = make_rb(8)
+    rb3.extend(batch_of([1] * 2 + [0] * 1))
+    assert rb3.split_sizes() == (5, 3)  # both short: proportional to 2:1
+    with pytest.raises(RuntimeError, match="empty"):
+        make_rb(8).sample()
+
+
+def test_missing_source_key_is_an_error():
+    rb = make_rb()
+    with pytest.raises(KeyError, match="relay_source"):
+        rb.extend(TensorDict({"obs": torch.zeros(4, 1)}, [4]))
+
+
+def test_init_random_frames_go_to_d_rl_even_with_stale_sources():
+    """A TorchRL collector does not call the policy during init_random_frames."""
+    relay = RelayPolicy(ConstantPolicy(-0.5), ConstantPolicy(0.5), 2, 50, generator=torch.Generator().manual_seed(0))
+    env = make_mock_env((2,), max_steps=50)
+    col = Collector(
+        env, relay, frames_per_batch=20, total_frames=200, init_random_frames=40,
+        auto_register_policy_transforms=True,
+    )
+    rb = make_rb(init_random_frames=40)
+    first = True
+    for b in col:
+        if first:
+            # poison the random-phase batch with heuristic tags: they must not be trusted
+            b["relay_source"] = torch.ones_like(b["relay_source"])
+            first = False
+        rb.extend(b)
+    col.shutdown()
+    assert rb.routed_frames == 200
+    d_rl = rb.actor_buffer[:]
+    # the 40 random frames are all in D_RL, tagged as actor
+    assert len(rb.actor_buffer) >= 40
+    assert len(rb) == 200
+    # past the random phase, the relay's tags are trusted: heuristic steps exist and have + actions
+    h = rb.heuristic_buffer[:]
+    assert len(h) > 0 and bool((h["action"] > 0).all())
+    assert bool((d_rl["relay_source"] == 0).all())
+
+
+def test_trainer_hook_waits_for_learning_starts():
+    rb = make_rb(4, learning_starts=10)
+    rb.extend(batch_of([0, 1] * 4))
+    with pytest.raises(StopIteration):
+        rb._trainer_sample(None)
+    rb.extend(batch_of([0, 1]))
+    assert rb._trainer_sample(None).shape == (4,)
+
+
+def test_state_dict_roundtrip():
+    rb = make_rb()
+    rb.extend(batch_of([0, 1, 1]))
+    rb2 = make_rb()
+    rb2.extend(batch_of([0]))
+    rb2.load_state_dict(rb.state_dict())
+    assert len(rb2.heuristic_buffer) == 2 and len(rb2.actor_buffer) == 1 and rb2.routed_frames == 3

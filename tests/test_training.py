@@ -1,0 +1,178 @@
+"""Loss, target updates, NaN guard, config validation and short real runs of the recipe."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import open_dict
+
+from torchrl_sherpa.envs import make_env
+from torchrl_sherpa.training import (
+    NonFiniteLossError,
+    make_qvalue,
+    make_sac_actor,
+    make_sac_loss,
+    make_target_updater,
+    train,
+    validate_config,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = str(ROOT / "recipes" / "config")
+
+
+def cfg_with(*overrides):
+    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
+        return compose("sherpa_sac", overrides=list(overrides))
+
+
+TINY = [
+    "env.task=FetchReach-v4",
+    "collector.total_frames=200",
+    "collector.frames_per_batch=10",
+    "collector.learning_starts=100",
+    "replay_buffer.batch_size=32",
+    "network.hidden=[32,32]",
+    "network.obs_norm_episodes=1",
+    "eval.every_frames=100",
+    "eval.episodes=2",
+    "eval.num_envs=2",
+    "checkpoint.every_frames=100",
+    "logger.backend=csv",
+    "progress_bar=false",
+]
+
+
+@pytest.fixture(scope="module")
+def reach_loss():
+    env = make_env("FetchReach-v4")
+    return make_sac_loss(make_sac_actor(env, (16,)), make_qvalue(env, (16,)))
+
+
+def _target_equals_source(loss):
+    src = loss.qvalue_network_params.flatten_keys()
+    tgt = loss.target_qvalue_network_params.flatten_keys()
+    return all(torch.equal(src[k], tgt[k]) for k in src.keys())
+
+
+def test_hard_update_period_is_128_gradient_steps(reach_loss):
+    loss = reach_loss
+    upd = make_target_updater(loss, "hard", 128)
+    upd.init_()
+    copies = []
+    for step in range(1, 3 * 128 + 1):
+        with torch.no_grad():  # a "gradient step" that moves every critic parameter
+            for p in loss.qvalue_network_params.values(True, True):
+                p.add_(0.01)
+        upd.step()
+        if _target_equals_source(loss):
+            copies.append(step)
+    assert copies == [128, 256, 384]
+
+
+def test_soft_update_moves_by_tau(reach_loss):
+    loss = reach_loss
+    upd = make_target_updater(loss, "soft", tau=0.1)
+    upd.init_()
+    key = next(iter(loss.qvalue_network_params.flatten_keys().keys()))
+    with torch.no_grad():
+        loss.qvalue_network_params.flatten_keys()[key].add_(1.0)
+    before = loss.target_qvalue_network_params.flatten_keys()[key].clone()
+    upd.step()
+    after = loss.target_qvalue_network_params.flatten_keys()[key]
+    assert torch.allclose(after - before, torch.full_like(before, 0.1), atol=1e-5)
+    with pytest.raises(ValueError):
+        make_target_updater(loss, "polyak")
+
+
+@pytest.mark.parametrize(
+    "override,match",
+    [
+        ("env.task=FetchFly-v0", "Known tasks"),
+        ("method=ppo", "Methods"),
+        ("heuristic.variant=mediocre", "Variants"),
+        ("relay.num_segments=0", "num_segments"),
+        ("relay.num_segments=51", "num_segments"),
+        ("replay_buffer.batch_size=511", "even"),
+        ("env.num_envs=3", "divisible"),
+    ],
+)
+def test_bad_config_is_refused_without_a_run_dir(tmp_path, override, match):
+    cfg = cfg_with(*TINY, override)
+    with pytest.raises(ValueError, match=match):
+        validate_config(cfg)
+    run_dir = tmp_path / "run"
+    with pytest.raises(ValueError, match=match):
+        train(cfg, run_dir)
+    assert not run_dir.exists()
+
+
+def test_tiny_run_writes_summary_logs_and_checkpoint(tmp_path):
+    cfg = cfg_with(*TINY, "seed=3")
+    summary = train(cfg, tmp_path)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk == summary
+    for key in ("task", "method", "seed", "total_frames", "eval_curve", "max_success", "auc", "wall_time_s"):
+        assert key in summary
+    assert summary["total_frames"] == 200
+    assert summary["updates"] > 0  # at least one real SAC update happened
+    assert summary["updates"] == 200 - 100 + 10  # one per frame from the batch where 100 are stored
+    assert summary["eval_curve"]["frames"][0] == 0 and summary["eval_curve"]["frames"][-1] == 200
+    sizes = summary["buffer_sizes"]
+    assert sizes["d_h"] + sizes["d_rl"] == 200 and sizes["d_h"] > 0 and sizes["d_rl"] > 0
+    assert list((tmp_path / "checkpoints").glob("ckpt_*"))
+    assert list(tmp_path.rglob("eval/success.csv"))
+
+
+def test_nan_guard_stops_with_a_clear_error(tmp_path):
+    cfg = cfg_with(*TINY)
+    from torchrl_sherpa.training import build_run
+
+    run = build_run(cfg, tmp_path)
+    with torch.no_grad():
+        params = run.loss.qvalue_network_params.flatten_keys()
+        params[next(k for k in params.keys() if k.endswith("weight"))].fill_(float("nan"))
+    with pytest.raises(NonFiniteLossError, match="loss_qvalue"):
+        run.trainer.train()
+
+
+def test_nan_guard_skip_mode_counts(tmp_path):
+    cfg = cfg_with(*TINY, "optim.on_nonfinite=skip")
+    from torchrl_sherpa.training import build_run
+
+    run = build_run(cfg, tmp_path)
+    with torch.no_grad():
+        for p in run.loss.qvalue_network_params.values(True, True):
+            p.fill_(float("nan"))
+    run.trainer.train()
+    assert run.stepper.skipped > 0 and run.stepper.updates == 0
+
+
+def test_recipe_cli_runs_and_prints_run_dir(tmp_path):
+    env = dict(os.environ, WANDB_MODE="offline")
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "sherpa_sac.py"), *TINY, "logger.backend=wandb",
+         f"hydra.run.dir={tmp_path}"],
+        capture_output=True, text=True, env=env, timeout=600, stdin=subprocess.DEVNULL,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert f"run directory: {tmp_path}" in out.stdout
+    assert (tmp_path / "summary.json").is_file()
+    assert list((tmp_path / "wandb").glob("offline-run-*"))
+
+
+@pytest.mark.slow
+def test_sherpa_learns_fetch_reach_within_5000_steps(tmp_path):
+    """The one real learning test: >= 90% eval success within 5,000 env steps."""
+    cfg = cfg_with(
+        "env.task=FetchReach-v4", "collector.total_frames=5000", "eval.every_frames=500",
+        "logger.backend=none", "progress_bar=false", "seed=0",
+    )
+    summary = train(cfg, tmp_path)
+    assert summary["total_frames"] <= 5000
+    assert summary["max_success"] >= 90.0, summary["eval_curve"]

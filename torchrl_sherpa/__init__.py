@@ -1,0 +1,16 @@
+"""torchrl_sherpa: SHERPA (Segmented Heuristic Experience Relay for Policy Assistance) on TorchRL."""
+
+from torchrl_sherpa.relay import ACTOR, HEURISTIC, RelayPolicy, StepwiseInjectionPolicy
+from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ACTOR",
+    "HEURISTIC",
+    "RelayPolicy",
+    "SourceSplitReplayBuffer",
+    "StepwiseInjectionPolicy",
+    "make_source_buffers",
+    "__version__",
+]

@@ -1,0 +1,101 @@
+"""Atomic checkpoints: state dicts in one file, replay storages dumped beside it."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import torch
+
+__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "list_checkpoints", "FORMAT_VERSION"]
+
+#: bumped whenever the checkpoint layout changes incompatibly
+FORMAT_VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be used (truncated, from another task or version)."""
+
+
+def _ckpt_dir(root: Path, frames: int) -> Path:
+    return root / f"ckpt_{frames:012d}"
+
+
+def list_checkpoints(root: str | os.PathLike) -> list[Path]:
+    """Complete checkpoints under ``root``, oldest first."""
+    root = Path(root)
+    if not root.is_dir():
+        return []
+    return sorted(p for p in root.glob("ckpt_*") if (p / "state.pt").is_file() and not p.name.endswith(".tmp"))
+
+
+def save_checkpoint(
+    root: str | os.PathLike,
+    frames: int,
+    state: dict[str, Any],
+    buffers: dict[str, Any] | None = None,
+    keep: int = 2,
+) -> Path:
+    """Writes ``state`` (``torch.save``) and each replay buffer (``rb.dumps``) atomically.
+
+    Everything goes to a temporary folder that is renamed into place once complete, so a
+    crash mid-write leaves the previous checkpoints intact. Only the last ``keep`` are kept.
+
+    Examples:
+        >>> import tempfile
+        >>> d = tempfile.mkdtemp()
+        >>> p = save_checkpoint(d, 10, {"x": torch.ones(1)})
+        >>> load_checkpoint(p)["x"]
+        tensor([1.])
+    """
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    final = _ckpt_dir(root, int(frames))
+    tmp = final.with_name(final.name + ".tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    payload = dict(state)
+    payload["format_version"] = FORMAT_VERSION
+    torch.save(payload, tmp / "state.pt")
+    for name, rb in (buffers or {}).items():
+        rb.dumps(tmp / name)
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    for old in list_checkpoints(root)[: -max(int(keep), 1)]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def load_checkpoint(path: str | os.PathLike, buffers: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Reads a checkpoint written by :func:`save_checkpoint`; loads the buffers in place.
+
+    Raises:
+        CheckpointError: when the file is missing, truncated or of another format version.
+    """
+    path = Path(path)
+    file = path / "state.pt"
+    if not file.is_file():
+        raise CheckpointError(f"No checkpoint at {path} (missing {file.name}).")
+    try:
+        state = torch.load(file, map_location="cpu", weights_only=False)
+    except Exception as err:
+        raise CheckpointError(
+            f"Checkpoint {file} is unreadable ({type(err).__name__}: {err}); it may be truncated. "
+            "Resume from an earlier checkpoint or delete this one."
+        ) from err
+    version = state.get("format_version") if isinstance(state, dict) else None
+    if version != FORMAT_VERSION:
+        raise CheckpointError(
+            f"Checkpoint {file} has format version {version!r}; this torchrl_sherpa reads version "
+            f"{FORMAT_VERSION}."
+        )
+    for name, rb in (buffers or {}).items():
+        try:
+            rb.loads(path / name)
+        except Exception as err:
+            raise CheckpointError(f"Replay buffer {name!r} in {path} could not be loaded: {err}") from err
+    return state

@@ -1,0 +1,13 @@
+"""Environments: :func:`make_env` for every built-in task."""
+
+from torchrl_sherpa.envs.make import (
+    POLICY_OBS_KEY,
+    TASKS,
+    IsSuccessReader,
+    TaskSpec,
+    make_env,
+    make_gym_env,
+    task_spec,
+)
+
+__all__ = ["POLICY_OBS_KEY", "TASKS", "IsSuccessReader", "TaskSpec", "make_env", "make_gym_env", "task_spec"]

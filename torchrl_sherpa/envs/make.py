@@ -1,0 +1,203 @@
+"""Environment factory: one call from a task name to a ready TorchRL env.
+
+Every env returned by :func:`make_env` has the same layout, whatever the suite:
+
+* ``"observation"``, ``"achieved_goal"``, ``"desired_goal"``: the goal-env entries, float32;
+* ``"observation_goal"``: the flat policy input, ``observation ⊕ desired_goal``;
+* ``"is_success"``: the env's own success flag (bool, shape ``[*B, 1]``), every step;
+* ``"is_init"`` (:class:`~torchrl.envs.InitTracker`) and ``"step_count"``
+  (:class:`~torchrl.envs.StepCounter`, which also truncates at the task's episode length);
+* the env's sparse reward, unchanged.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torchrl.data import Binary, Composite
+from torchrl.envs import (
+    CatTensors,
+    DoubleToFloat,
+    EnvBase,
+    InitTracker,
+    ParallelEnv,
+    SerialEnv,
+    StepCounter,
+    TransformedEnv,
+)
+from torchrl.envs.gym_like import BaseInfoDictReader
+from torchrl.envs.libs.gym import GymEnv
+
+__all__ = ["TaskSpec", "TASKS", "make_env", "make_gym_env", "POLICY_OBS_KEY", "task_spec"]
+
+#: Key of the flat policy input (``observation ⊕ desired_goal``).
+POLICY_OBS_KEY = "observation_goal"
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Static facts about a built-in task.
+
+    Args:
+        name: the gymnasium id.
+        suite: ``"fetch"`` or ``"panda"`` (which package provides it).
+        max_episode_steps: episode length ``l`` used for truncation and for the relay.
+        long_horizon: whether the paper counts it among the long-horizon tasks.
+    """
+
+    name: str
+    suite: str
+    max_episode_steps: int
+    long_horizon: bool = False
+
+
+TASKS: dict[str, TaskSpec] = {
+    t.name: t
+    for t in (
+        TaskSpec("FetchReach-v4", "fetch", 50),
+        TaskSpec("FetchPush-v4", "fetch", 50),
+        TaskSpec("FetchPickAndPlace-v4", "fetch", 50),
+        TaskSpec("FetchSlide-v4", "fetch", 50),
+        TaskSpec("PandaReach-v3", "panda", 50),
+        TaskSpec("PandaPush-v3", "panda", 50),
+        TaskSpec("PandaPickAndPlace-v3", "panda", 50),
+        TaskSpec("PandaStack-v3", "panda", 100, long_horizon=True),
+    )
+}
+
+
+def task_spec(task: str) -> TaskSpec:
+    """Returns the :class:`TaskSpec` of ``task``, or raises a ``ValueError`` naming the known tasks."""
+    try:
+        return TASKS[task]
+    except KeyError:
+        raise ValueError(
+            f"Unknown task {task!r}. Known tasks: {', '.join(sorted(TASKS))}."
+        ) from None
+
+
+class IsSuccessReader(BaseInfoDictReader):
+    """Reads ``info["is_success"]`` into a bool ``"is_success"`` entry of shape ``[1]``.
+
+    TorchRL's ``default_info_dict_reader`` calls ``.dtype`` on the value, which fails on
+    panda-gym's plain Python ``bool``; this reader casts any scalar or array first, and writes
+    ``False`` when the key is missing (gymnasium-robotics gives no ``is_success`` on reset).
+
+    Examples:
+        >>> reader = IsSuccessReader()
+        >>> from tensordict import TensorDict
+        >>> reader({"is_success": True}, TensorDict())["is_success"]
+        tensor([True])
+    """
+
+    def __init__(self) -> None:
+        self._info_spec = Composite(is_success=Binary(n=1, shape=(1,), dtype=torch.bool))
+
+    def __call__(self, info_dict: dict[str, Any], tensordict):
+        val = info_dict.get("is_success", False) if isinstance(info_dict, dict) else False
+        arr = np.asarray(val, dtype=np.float64).reshape(-1)[:1]
+        if arr.size == 0:
+            arr = np.zeros(1)
+        tensordict.set("is_success", torch.as_tensor(arr > 0.5).reshape(1))
+        return tensordict
+
+    @property
+    def info_spec(self):
+        return self._info_spec
+
+
+def _register_suites(suite: str) -> None:
+    import gymnasium as gym
+
+    if suite == "fetch":
+        import gymnasium_robotics
+
+        gym.register_envs(gymnasium_robotics)
+    elif suite == "panda":
+        import panda_gym  # noqa: F401  (registers Panda*-v3 on import)
+
+
+def make_gym_env(task: str, device: str | torch.device = "cpu", **gym_kwargs) -> EnvBase:
+    """Builds one untransformed :class:`~torchrl.envs.GymEnv` for ``task`` with the success reader.
+
+    Examples:
+        >>> env = make_gym_env("FetchReach-v4")
+        >>> "is_success" in env.reset().keys()
+        True
+    """
+    spec = task_spec(task)
+    _register_suites(spec.suite)
+    env = GymEnv(task, device=device, **gym_kwargs)
+    env.set_info_dict_reader(IsSuccessReader())
+    return env
+
+
+def _gym_env_factory(task: str, device: str, gym_kwargs: dict) -> EnvBase:
+    return make_gym_env(task, device=device, **gym_kwargs)
+
+
+def make_env(
+    task: str,
+    num_envs: int = 1,
+    seed: int | None = None,
+    device: str | torch.device = "cpu",
+    parallel: bool = False,
+    max_episode_steps: int | None = None,
+    transforms: list | None = None,
+    **gym_kwargs,
+) -> TransformedEnv:
+    """Builds a TorchRL env for a built-in task (see :data:`TASKS`).
+
+    Args:
+        task: a gymnasium id from :data:`TASKS`; anything else raises ``ValueError``.
+        num_envs: how many copies to batch. ``1`` gives an unbatched env, more give a
+            :class:`~torchrl.envs.SerialEnv` (or :class:`~torchrl.envs.ParallelEnv` when
+            ``parallel=True``) with leading batch dimension ``num_envs``.
+        seed: seeds the env(s); batched copies get consecutive seeds.
+        device: device of the tensordicts the env returns.
+        parallel: one process per env instead of stepping them serially.
+        max_episode_steps: episode length; defaults to the task's own.
+        transforms: extra transforms appended last (e.g. a
+            :class:`~torchrl_sherpa.PhaseReward`).
+        **gym_kwargs: forwarded to :class:`~torchrl.envs.GymEnv` (e.g. ``render_mode``).
+
+    Examples:
+        >>> env = make_env("FetchReach-v4", num_envs=2, seed=0)
+        >>> td = env.reset()
+        >>> td["observation_goal"].shape
+        torch.Size([2, 13])
+    """
+    spec = task_spec(task)
+    if not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}.")
+    max_steps = int(max_episode_steps or spec.max_episode_steps)
+    factory: Callable[[], EnvBase] = functools.partial(
+        _gym_env_factory, task, str(device), dict(gym_kwargs)
+    )
+    if num_envs == 1:
+        base = factory()
+    else:
+        batched_cls = ParallelEnv if parallel else SerialEnv
+        base = batched_cls(num_envs, factory, device=device)
+    env = TransformedEnv(base)
+    doubles = [
+        k
+        for k in ("observation", "achieved_goal", "desired_goal")
+        if base.observation_spec[k].dtype == torch.float64
+    ]
+    if doubles:  # gymnasium-robotics gives float64, panda-gym float32
+        env.append_transform(DoubleToFloat(in_keys=doubles))
+    env.append_transform(
+        CatTensors(["observation", "desired_goal"], out_key=POLICY_OBS_KEY, del_keys=False)
+    )
+    env.append_transform(InitTracker())
+    env.append_transform(StepCounter(max_steps=max_steps))
+    for t in transforms or ():
+        env.append_transform(t)
+    if seed is not None:
+        env.set_seed(int(seed))
+    return env

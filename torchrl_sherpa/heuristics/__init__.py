@@ -1,0 +1,23 @@
+"""Heuristic policies π_H and their registry.
+
+Examples:
+    >>> from torchrl_sherpa.heuristics import make_heuristic
+    >>> h = make_heuristic("FetchPush-v4")
+    >>> h.condition_names
+    ('above_prepush_point', 'aligned_behind_block', 'block_at_goal')
+"""
+
+from torchrl_sherpa.heuristics.base import Heuristic, exclusive, move_towards
+from torchrl_sherpa.heuristics.registry import HEURISTICS, VARIANTS, make_heuristic
+from torchrl_sherpa.heuristics.strategies import PushHeuristic, ReachHeuristic
+
+__all__ = [
+    "HEURISTICS",
+    "VARIANTS",
+    "Heuristic",
+    "PushHeuristic",
+    "ReachHeuristic",
+    "exclusive",
+    "make_heuristic",
+    "move_towards",
+]

@@ -1,0 +1,122 @@
+"""Base class of the rule-based heuristics π_H.
+
+A heuristic is a :class:`~tensordict.nn.TensorDictModuleBase` that reads the goal-env entries
+(``"observation"``, ``"desired_goal"``) and writes ``"action"`` (inside ``[-1, 1]``) and
+``"heuristic_phase"`` (int64, index of the active milestone condition, ``-1`` when none holds).
+Everything is batched tensor code: one call handles any leading batch shape.
+
+Its condition set C_1..C_K (paper eq. 9) is :meth:`Heuristic.conditions`: K mutually exclusive
+boolean predicates on the state, ordered by task progress. The same predicates choose the
+heuristic's rule at each step and pay the phase reward (:class:`~torchrl_sherpa.rewards.PhaseReward`).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+__all__ = ["Heuristic", "move_towards", "exclusive"]
+
+
+def move_towards(
+    pos: torch.Tensor, target: torch.Tensor, gain: float, max_speed: float = 1.0
+) -> torch.Tensor:
+    """Proportional position command ``clip(gain * (target - pos), -max_speed, max_speed)``.
+
+    Examples:
+        >>> move_towards(torch.zeros(1, 3), torch.ones(1, 3), gain=10.0, max_speed=0.5)
+        tensor([[0.5000, 0.5000, 0.5000]])
+    """
+    return (gain * (target - pos)).clamp(-max_speed, max_speed)
+
+
+def exclusive(conditions: list[torch.Tensor]) -> torch.Tensor:
+    """Stacks raw predicates into mutually exclusive ones: the latest-stage true one wins.
+
+    Args:
+        conditions: K bool tensors of shape ``[*B]``, ordered from the first milestone to the last.
+
+    Returns:
+        A bool tensor ``[*B, K]`` with at most one ``True`` per row.
+
+    Examples:
+        >>> exclusive([torch.tensor([True, True]), torch.tensor([False, True])])
+        tensor([[ True, False],
+                [False,  True]])
+    """
+    raw = torch.stack(conditions, dim=-1)
+    # a condition holds exclusively if it holds and no later one does
+    later = raw.flip(-1).cumsum(-1).flip(-1) - raw.long()
+    return raw & (later == 0)
+
+
+class Heuristic(TensorDictModuleBase):
+    """Base class: subclasses implement :meth:`conditions` and :meth:`act`.
+
+    Keyword Args:
+        observation_key: key of the robot/object observation vector.
+        goal_key: key of the desired goal.
+        action_key: where to write the action.
+        phase_key: where to write the active phase index.
+
+    Examples:
+        >>> from torchrl_sherpa.heuristics import make_heuristic
+        >>> from tensordict import TensorDict
+        >>> h = make_heuristic("FetchReach-v4")
+        >>> td = TensorDict({"observation": torch.zeros(5, 10), "desired_goal": torch.ones(5, 3)}, [5])
+        >>> h(td)["action"].shape
+        torch.Size([5, 4])
+    """
+
+    #: names of the conditions C_1..C_K, in task order
+    condition_names: tuple[str, ...] = ()
+    #: action dimension of the task
+    action_dim: int = 4
+
+    def __init__(
+        self,
+        *,
+        observation_key="observation",
+        goal_key="desired_goal",
+        action_key="action",
+        phase_key="heuristic_phase",
+    ) -> None:
+        super().__init__()
+        self.observation_key = observation_key
+        self.goal_key = goal_key
+        self.action_key = action_key
+        self.phase_key = phase_key
+        self.in_keys = [observation_key, goal_key]
+        self.out_keys = [action_key, phase_key]
+
+    @property
+    def num_conditions(self) -> int:
+        """K, the size of the condition set."""
+        return len(self.condition_names)
+
+    def conditions(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """The K mutually exclusive milestone predicates C_k(s), as a bool tensor ``[*B, K]``."""
+        raise NotImplementedError(f"{type(self).__name__} must implement conditions()")
+
+    def act(
+        self, observation: torch.Tensor, goal: torch.Tensor, conditions: torch.Tensor
+    ) -> torch.Tensor:
+        """The action ``[*B, action_dim]`` given the state and its condition values."""
+        raise NotImplementedError(f"{type(self).__name__} must implement act()")
+
+    @staticmethod
+    def phase_index(conditions: torch.Tensor) -> torch.Tensor:
+        """Index of the true condition per row (``-1`` when none holds), shape ``[*B, 1]``."""
+        any_ = conditions.any(-1, keepdim=True)
+        idx = conditions.long().argmax(-1, keepdim=True)
+        return torch.where(any_, idx, torch.full_like(idx, -1))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs = tensordict.get(self.observation_key)
+        goal = tensordict.get(self.goal_key)
+        cond = self.conditions(obs, goal)
+        action = self.act(obs, goal, cond).clamp(-1.0, 1.0)
+        tensordict.set(self.action_key, action)
+        tensordict.set(self.phase_key, self.phase_index(cond))
+        return tensordict

@@ -1,0 +1,66 @@
+"""Paper metrics: Max, AUC (eq. 12) and Norm (Table I)."""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["auc", "max_success", "norm_scores"]
+
+
+def auc(frames: Sequence[float], success: Sequence[float], t_max: float | None = None) -> float:
+    """Area under the eval success curve over ``[0, T_max]``, normalised by ``T_max``, in % (eq. 12).
+
+    The curve is piecewise linear between evaluation points (trapezoid rule); before the first
+    point it holds the first value, after the last the last value. ``success`` is in [0, 1].
+
+    Examples:
+        >>> auc([0, 50, 100], [0.0, 1.0, 1.0])
+        75.0
+    """
+    x = np.asarray(frames, dtype=np.float64)
+    y = np.asarray(success, dtype=np.float64)
+    if x.size == 0:
+        raise ValueError("auc needs at least one evaluation point.")
+    if x.shape != y.shape:
+        raise ValueError(f"frames and success differ in length: {x.shape} vs {y.shape}.")
+    order = np.argsort(x, kind="stable")
+    x, y = x[order], y[order]
+    t_max = float(x[-1] if t_max is None else t_max)
+    if t_max <= 0:
+        return float(100.0 * y[-1])
+    grid_x = np.concatenate([[0.0], x[(x > 0) & (x < t_max)], [t_max]])
+    grid_y = np.interp(grid_x, x, y)
+    return float(100.0 * np.trapezoid(grid_y, grid_x) / t_max)
+
+
+def max_success(curves: Sequence[Sequence[float]]) -> float:
+    """Max: mean over seeds of each seed's peak eval success, in %.
+
+    Examples:
+        >>> max_success([[0.1, 0.8, 0.6], [0.4, 1.0]])
+        90.0
+    """
+    if not curves:
+        raise ValueError("max_success needs at least one seed's curve.")
+    return float(100.0 * np.mean([max(c) for c in curves]))
+
+
+def norm_scores(auc_table: Mapping[str, Mapping[str, float]]) -> dict[str, float]:
+    """Norm: per task a method's AUC over the best AUC on that task, averaged over tasks.
+
+    Args:
+        auc_table: ``{method: {task: auc}}``.
+
+    Examples:
+        >>> norm_scores({"a": {"t1": 50.0, "t2": 10.0}, "b": {"t1": 100.0, "t2": 5.0}})
+        {'a': 0.75, 'b': 0.75}
+    """
+    tasks = sorted({t for row in auc_table.values() for t in row})
+    best = {t: max(row.get(t, 0.0) for row in auc_table.values()) for t in tasks}
+    out = {}
+    for method, row in auc_table.items():
+        ratios = [row.get(t, 0.0) / best[t] if best[t] > 0 else 0.0 for t in tasks]
+        out[method] = float(np.mean(ratios))
+    return out

@@ -1,0 +1,70 @@
+"""Running observation normalisation inside the networks (as DDPG+HER and SB3's HER do).
+
+Stored transitions stay raw; the networks normalise their input with running statistics that a
+trainer hook updates from every collected batch. The statistics are buffers of the networks, so
+they travel with ``state_dict`` (checkpoints) and with the target networks' copies.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+__all__ = ["RunningNorm", "NormalizedQNet"]
+
+
+class RunningNorm(nn.Module):
+    """``clamp((x - mean) / std, -clip, clip)`` with mean and std tracked over all updates.
+
+    Args:
+        dim: feature size.
+        clip: bound on the normalised values.
+        eps: added to the variance.
+
+    Examples:
+        >>> norm = RunningNorm(2)
+        >>> norm.update(torch.tensor([[0.0, 10.0], [2.0, 10.0]]))
+        >>> norm(torch.tensor([[1.0, 10.0]]))
+        tensor([[0., 0.]])
+    """
+
+    def __init__(self, dim: int, clip: float = 5.0, eps: float = 1e-4) -> None:
+        super().__init__()
+        self.clip = clip
+        self.eps = eps
+        self.register_buffer("count", torch.zeros(()))
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Merges the statistics of a batch ``[..., dim]`` (Chan et al. parallel variance)."""
+        x = x.reshape(-1, x.shape[-1]).to(self.mean)
+        n = x.shape[0]
+        if n == 0:
+            return
+        b_mean = x.mean(0)
+        b_var = x.var(0, unbiased=False)
+        tot = self.count + n
+        delta = b_mean - self.mean
+        new_mean = self.mean + delta * n / tot
+        m2 = self.var * self.count + b_var * n + delta.pow(2) * self.count * n / tot
+        # in place: the loss module's functional copies share these tensors
+        self.mean.copy_(new_mean)
+        self.var.copy_(m2 / tot)
+        self.count.copy_(tot)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ((x - self.mean) / torch.sqrt(self.var + self.eps)).clamp(-self.clip, self.clip)
+
+
+class NormalizedQNet(nn.Module):
+    """Q(s, a) = MLP(norm(s) ⊕ a)."""
+
+    def __init__(self, norm: nn.Module, mlp: nn.Module) -> None:
+        super().__init__()
+        self.norm = norm
+        self.mlp = mlp
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.mlp(torch.cat([self.norm(obs), action], -1))

@@ -1,0 +1,204 @@
+"""D_H / D_RL: two replay buffers routed by source, sampled in equal halves (paper eq. 2-3, 6-8)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import RandomSampler
+
+from torchrl_sherpa.relay import ACTOR, HEURISTIC
+
+__all__ = ["SourceSplitReplayBuffer", "make_source_buffers"]
+
+
+def make_source_buffers(
+    capacity: int, device: str | torch.device = "cpu", generator: torch.Generator | None = None
+) -> tuple[TensorDictReplayBuffer, TensorDictReplayBuffer]:
+    """Two plain uniform :class:`~torchrl.data.TensorDictReplayBuffer` s, D_H and D_RL.
+
+    Examples:
+        >>> d_h, d_rl = make_source_buffers(1000)
+        >>> len(d_h), len(d_rl)
+        (0, 0)
+    """
+    out = []
+    for _ in range(2):
+        rb = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(int(capacity), device=device),
+            sampler=RandomSampler(),
+            generator=generator,
+        )
+        out.append(rb)
+    return out[0], out[1]
+
+
+class SourceSplitReplayBuffer:
+    """Routes transitions to D_H or D_RL by their ``"relay_source"`` and samples balanced batches.
+
+    * :meth:`extend` takes a collector batch (any shape; ``("collector", "mask")`` honoured),
+      flattens it and sends each transition to D_H when its source is
+      :data:`~torchrl_sherpa.relay.HEURISTIC`, to D_RL otherwise.
+    * Frames collected before the policy is ever called (a collector's ``init_random_frames``,
+      during which TorchRL zero-fills or leaves stale policy keys) are random exploration, not
+      heuristic experience: the first ``init_random_frames`` routed frames go to D_RL whatever
+      their ``relay_source`` says, and their ``relay_source`` is rewritten to ``ACTOR``.
+    * :meth:`sample` returns ``batch_size`` transitions, exactly ``batch_size // 2`` from each
+      buffer (eq. 6-8). ``batch_size`` must be even. **Rule while a buffer is short:** a buffer
+      holding ``n < batch_size // 2`` transitions contributes ``n`` samples and the other
+      buffer fills the rest; an empty buffer contributes nothing; when both are short (fewer
+      than ``batch_size`` stored in all) the split is proportional to their sizes. Sampling within each buffer
+      is uniform with replacement (TorchRL's :class:`~torchrl.data.RandomSampler`).
+
+    It plugs into a :class:`~torchrl.trainers.Trainer` with :meth:`register` (``batch_process``
+    to extend, ``process_optim_batch`` to sample; before ``learning_starts`` stored frames the
+    sample hook raises ``StopIteration``, which makes the Trainer skip the update).
+
+    Args:
+        heuristic_buffer: D_H.
+        actor_buffer: D_RL.
+        batch_size: transitions per update (even).
+
+    Keyword Args:
+        source_key: where the relay wrote the source.
+        init_random_frames: frames of the collector's random warm-up to route to D_RL.
+        learning_starts: stored transitions (both buffers together) before the first sample
+            the Trainer hook hands out.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> rb = SourceSplitReplayBuffer(*make_source_buffers(100), batch_size=4)
+        >>> batch = TensorDict({"obs": torch.arange(6.).unsqueeze(-1),
+        ...                     "relay_source": torch.tensor([[0], [1], [0], [1], [1], [0]])}, [6])
+        >>> rb.extend(batch)
+        >>> len(rb.heuristic_buffer), len(rb.actor_buffer)
+        (3, 3)
+        >>> rb.sample()["relay_source"].flatten().tolist()
+        [1, 1, 0, 0]
+    """
+
+    def __init__(
+        self,
+        heuristic_buffer: TensorDictReplayBuffer,
+        actor_buffer: TensorDictReplayBuffer,
+        batch_size: int,
+        *,
+        source_key="relay_source",
+        init_random_frames: int = 0,
+        learning_starts: int = 0,
+    ) -> None:
+        self.heuristic_buffer = heuristic_buffer
+        self.actor_buffer = actor_buffer
+        self.batch_size = self._check_batch_size(batch_size)
+        self.source_key = source_key
+        self.init_random_frames = int(init_random_frames)
+        self.learning_starts = int(learning_starts)
+        self.routed_frames = 0
+
+    @staticmethod
+    def _check_batch_size(batch_size: int) -> int:
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 2:
+            raise ValueError(f"batch_size must be an integer >= 2, got {batch_size!r}.")
+        if batch_size % 2:
+            raise ValueError(
+                f"The balanced sampler takes batch_size/2 from D_H and D_RL each: batch_size must be "
+                f"even, got {batch_size}. Use {batch_size - 1} or {batch_size + 1}."
+            )
+        return batch_size
+
+    def __len__(self) -> int:
+        return len(self.heuristic_buffer) + len(self.actor_buffer)
+
+    def extend(self, batch: TensorDictBase) -> TensorDictBase:
+        """Routes a collected batch into the two buffers; returns the batch unchanged."""
+        flat = batch
+        mask = batch.get(("collector", "mask"), None)
+        if mask is not None:
+            flat = batch[mask]
+        flat = flat.reshape(-1)
+        n = flat.shape[0]
+        if n == 0:
+            return batch
+        source = flat.get(self.source_key, None)
+        random_rows = torch.zeros(n, dtype=torch.bool)
+        left = self.init_random_frames - self.routed_frames
+        if left > 0:
+            random_rows[: min(left, n)] = True
+        if source is None:
+            if not bool(random_rows.all()):
+                raise KeyError(
+                    f"Collected data has no {self.source_key!r} entry: collect with a RelayPolicy "
+                    "(or StepwiseInjectionPolicy) so each transition says who acted."
+                )
+            source = torch.full((n, 1), ACTOR, dtype=torch.int64)
+        source = source.reshape(n, -1)[:, :1].to(torch.int64).cpu()
+        source = torch.where(random_rows.unsqueeze(-1), torch.full_like(source, ACTOR), source)
+        flat = flat.clone(False)
+        flat.set(self.source_key, source.to(flat.device) if flat.device is not None else source)
+        is_h = (source == HEURISTIC).squeeze(-1)
+        if bool(is_h.any()):
+            self.heuristic_buffer.extend(flat[is_h.to(flat.device) if flat.device else is_h])
+        if bool((~is_h).any()):
+            self.actor_buffer.extend(flat[(~is_h).to(flat.device) if flat.device else ~is_h])
+        self.routed_frames += n
+        return batch
+
+    def split_sizes(self, batch_size: int | None = None) -> tuple[int, int]:
+        """How many samples D_H and D_RL give for ``batch_size`` under the shortfall rule."""
+        b = self.batch_size if batch_size is None else self._check_batch_size(batch_size)
+        half = b // 2
+        n_h, n_rl = len(self.heuristic_buffer), len(self.actor_buffer)
+        if n_h + n_rl == 0:
+            raise RuntimeError("Both replay buffers are empty: nothing to sample.")
+        if n_h < half and n_rl < half:
+            # both short (only while fewer than batch_size transitions are stored): in
+            # proportion to their sizes, i.e. uniform over the union
+            k_h = round(b * n_h / (n_h + n_rl))
+            return k_h, b - k_h
+        if n_h < half:
+            return n_h, b - n_h
+        if n_rl < half:
+            return b - n_rl, n_rl
+        return half, half
+        return k_h, k_rl
+
+    def sample(self, batch_size: int | None = None) -> TensorDictBase:
+        """A batch with ``batch_size // 2`` transitions from each buffer (D_H first)."""
+        k_h, k_rl = self.split_sizes(batch_size)
+        parts = []
+        if k_h:
+            parts.append(self.heuristic_buffer.sample(k_h))
+        if k_rl:
+            parts.append(self.actor_buffer.sample(k_rl))
+        if len(parts) == 1:
+            return parts[0]
+        return torch.cat(parts, 0)
+
+    # -- Trainer integration -------------------------------------------------------------
+    def _trainer_sample(self, batch: TensorDictBase | None) -> TensorDictBase:
+        if len(self) < max(self.learning_starts, 1):
+            # the Trainer ends this batch's optimisation loop on StopIteration (a None would make
+            # it train on the raw collected batch instead)
+            raise StopIteration
+        return self.sample()
+
+    def register(self, trainer, name: str = "replay_buffer") -> None:
+        """Hooks into a :class:`~torchrl.trainers.Trainer`: route collected batches, sample updates."""
+        trainer.register_op("batch_process", self.extend)
+        trainer.register_op("process_optim_batch", self._trainer_sample)
+        trainer.register_module(name, self)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "heuristic_buffer": self.heuristic_buffer.state_dict(),
+            "actor_buffer": self.actor_buffer.state_dict(),
+            "routed_frames": self.routed_frames,
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.heuristic_buffer.load_state_dict(state_dict["heuristic_buffer"])
+        self.actor_buffer.load_state_dict(state_dict["actor_buffer"])
+        self.routed_frames = int(state_dict["routed_frames"])

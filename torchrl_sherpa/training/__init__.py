@@ -1,0 +1,40 @@
+"""Assembly: factories, evaluation and the Trainer-based SHERPA run."""
+
+from torchrl_sherpa.training.evaluation import episode_successes, evaluate_success
+from torchrl_sherpa.training.factories import (
+    make_collector,
+    make_logger,
+    make_optimizer,
+    make_qvalue,
+    make_sac_actor,
+    make_sac_loss,
+    make_target_updater,
+)
+from torchrl_sherpa.training.trainer import (
+    EvalHook,
+    GuardedOptimizationStepper,
+    NonFiniteLossError,
+    SherpaRun,
+    build_run,
+    train,
+    validate_config,
+)
+
+__all__ = [
+    "EvalHook",
+    "GuardedOptimizationStepper",
+    "NonFiniteLossError",
+    "SherpaRun",
+    "build_run",
+    "episode_successes",
+    "evaluate_success",
+    "make_collector",
+    "make_logger",
+    "make_optimizer",
+    "make_qvalue",
+    "make_sac_actor",
+    "make_sac_loss",
+    "make_target_updater",
+    "train",
+    "validate_config",
+]

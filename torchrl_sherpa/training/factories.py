@@ -1,0 +1,289 @@
+"""Factories the recipes assemble: agent, loss, optimiser, target updater, collector, logger."""
+
+from __future__ import annotations
+
+import logging
+import os
+from typing import Any, Sequence
+
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import HardUpdate, SACLoss, SoftUpdate
+from torchrl.objectives.utils import TargetNetUpdater
+
+from torchrl_sherpa.envs import POLICY_OBS_KEY
+from torchrl_sherpa.normalization import NormalizedQNet, RunningNorm
+
+__all__ = [
+    "make_sac_actor",
+    "make_qvalue",
+    "make_sac_loss",
+    "make_optimizer",
+    "make_target_updater",
+    "make_collector",
+    "make_logger",
+    "running_norms",
+]
+
+log = logging.getLogger(__name__)
+
+_ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
+
+
+def _activation(name: str) -> type[nn.Module]:
+    try:
+        return _ACTIVATIONS[name]
+    except KeyError:
+        raise ValueError(f"Unknown activation {name!r}; choose from {sorted(_ACTIVATIONS)}.") from None
+
+
+def make_sac_actor(
+    env: EnvBase,
+    hidden: Sequence[int] = (256, 256, 256),
+    activation: str = "relu",
+    obs_key=POLICY_OBS_KEY,
+    device: str | torch.device = "cpu",
+    obs_norm: bool = False,
+) -> ProbabilisticActor:
+    """SAC's tanh-Gaussian actor over ``obs_key`` (the flat ``observation ⊕ desired_goal``).
+
+    With ``obs_norm=True`` the input goes through a :class:`~torchrl_sherpa.normalization.RunningNorm`
+    first (``actor.module[0].module[0]``; update it from collected data).
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> env = make_env("FetchReach-v4")
+        >>> actor = make_sac_actor(env, hidden=(32, 32))
+        >>> actor(env.reset())["action"].shape
+        torch.Size([4])
+    """
+    action_spec = env.full_action_spec_unbatched["action"]
+    obs_dim = env.observation_spec_unbatched[obs_key].shape[-1]
+    layers = [RunningNorm(obs_dim).to(device)] if obs_norm else []
+    net = nn.Sequential(
+        *layers,
+        MLP(
+            in_features=obs_dim,
+            out_features=2 * action_spec.shape[-1],
+            num_cells=list(hidden),
+            activation_class=_activation(activation),
+            device=device,
+        ),
+        NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
+    )
+    module = TensorDictModule(net, in_keys=[obs_key], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        out_keys=["action"],
+        spec=action_spec.to(device),
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low.to(device), "high": action_spec.space.high.to(device)},
+        return_log_prob=False,
+    )
+
+
+def make_qvalue(
+    env: EnvBase,
+    hidden: Sequence[int] = (256, 256, 256),
+    activation: str = "relu",
+    obs_key=POLICY_OBS_KEY,
+    device: str | torch.device = "cpu",
+    obs_norm: bool = False,
+) -> ValueOperator:
+    """A Q(s, a) network over ``obs_key`` and ``"action"`` (optionally normalising ``obs_key``).
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> env = make_env("FetchReach-v4")
+        >>> q = make_qvalue(env, hidden=(32,))
+        >>> q(env.rand_step(env.reset()))["state_action_value"].shape
+        torch.Size([1])
+    """
+    action_dim = env.full_action_spec_unbatched["action"].shape[-1]
+    obs_dim = env.observation_spec_unbatched[obs_key].shape[-1]
+    net = MLP(
+        in_features=obs_dim + action_dim,
+        out_features=1,
+        num_cells=list(hidden),
+        activation_class=_activation(activation),
+        device=device,
+    )
+    if obs_norm:
+        net = NormalizedQNet(RunningNorm(obs_dim).to(device), net)
+    return ValueOperator(net, in_keys=[obs_key, "action"])
+
+
+def running_norms(*modules: nn.Module) -> list[RunningNorm]:
+    """All :class:`RunningNorm` layers inside ``modules`` (to update them from collected data)."""
+    return [m for mod in modules for m in mod.modules() if isinstance(m, RunningNorm)]
+
+
+def make_sac_loss(
+    actor: ProbabilisticActor,
+    qvalue: ValueOperator,
+    gamma: float = 0.98,
+    alpha_init: float = 1.0,
+    target_entropy: float | str = "auto",
+) -> SACLoss:
+    """:class:`~torchrl.objectives.SACLoss` with twin Q and learned α (the *learned* actor, not the relay).
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> env = make_env("FetchReach-v4")
+        >>> loss = make_sac_loss(make_sac_actor(env, (32,)), make_qvalue(env, (32,)))
+        >>> loss.num_qvalue_nets
+        2
+    """
+    loss = SACLoss(
+        actor_network=actor,
+        qvalue_network=qvalue,
+        num_qvalue_nets=2,
+        loss_function="l2",
+        delay_actor=False,
+        delay_qvalue=True,
+        alpha_init=alpha_init,
+        fixed_alpha=False,
+        target_entropy=target_entropy,
+    )
+    loss.make_value_estimator(gamma=gamma)
+    return loss
+
+
+def make_optimizer(
+    loss: SACLoss, lr: float = 1e-3, alpha_lr: float | None = None, weight_decay: float = 0.0
+) -> torch.optim.Optimizer:
+    """One Adam with a parameter group each for actor, critics and α.
+
+    One optimizer on the summed loss is exact for SAC in TorchRL: the actor loss reads detached
+    critic parameters and the α loss a detached log-probability, so each term only moves its
+    own parameters.
+    """
+    actor_params = list(loss.actor_network_params.flatten_keys().values())
+    critic_params = list(loss.qvalue_network_params.flatten_keys().values())
+    groups = [
+        {"params": actor_params, "lr": lr, "weight_decay": weight_decay},
+        {"params": critic_params, "lr": lr, "weight_decay": weight_decay},
+        {"params": [loss.log_alpha], "lr": alpha_lr if alpha_lr is not None else lr},
+    ]
+    return torch.optim.Adam(groups)
+
+
+def make_target_updater(
+    loss: SACLoss, kind: str = "hard", hard_interval: int = 128, tau: float = 0.005
+) -> TargetNetUpdater:
+    """Target-network updater stepped once per gradient step.
+
+    ``kind="hard"`` copies the critics into their targets every ``hard_interval`` gradient
+    steps (the paper: every 128 steps "was critical", §V); ``kind="soft"`` is Polyak averaging
+    with rate ``tau``. In torchrl 0.15 ``HardUpdate(value_network_update_interval=N)`` copies on
+    every N-th :meth:`step` call (tested in ``tests/test_training.py``).
+    """
+    if kind == "hard":
+        if int(hard_interval) < 1:
+            raise ValueError(f"hard_interval must be >= 1, got {hard_interval}.")
+        return HardUpdate(loss, value_network_update_interval=int(hard_interval))
+    if kind == "soft":
+        if not 0.0 < float(tau) <= 1.0:
+            raise ValueError(f"tau must be in (0, 1], got {tau}.")
+        return SoftUpdate(loss, tau=float(tau))
+    raise ValueError(f"Unknown target update {kind!r}: use 'hard' or 'soft'.")
+
+
+def make_collector(
+    env: EnvBase,
+    policy,
+    frames_per_batch: int,
+    total_frames: int,
+    device: str | torch.device = "cpu",
+    init_random_frames: int = 0,
+) -> Collector:
+    """A single-process :class:`~torchrl.collectors.Collector` over ``env``.
+
+    The policy's primer is attached by the collector (``auto_register_policy_transforms=True``)
+    unless the env already carries it.
+    """
+    num_envs = env.batch_size.numel() if env.batch_size else 1
+    if frames_per_batch % num_envs:
+        raise ValueError(
+            f"collector.frames_per_batch={frames_per_batch} is not divisible by env.num_envs={num_envs}: "
+            f"use a multiple of {num_envs}."
+        )
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=total_frames,
+        device=device,
+        storing_device="cpu",
+        init_random_frames=init_random_frames,
+        auto_register_policy_transforms=True,
+        trust_policy=True,
+    )
+
+
+def _wandb_has_key() -> bool:
+    if os.environ.get("WANDB_API_KEY"):
+        return True
+    try:
+        import netrc
+
+        path = os.environ.get("NETRC", os.path.expanduser("~/.netrc"))
+        if os.path.exists(path):
+            hosts = netrc.netrc(path).hosts
+            return any("wandb" in h for h in hosts)
+    except Exception:  # a malformed netrc is no key
+        return False
+    return False
+
+
+def make_logger(
+    backend: str,
+    run_dir: str,
+    exp_name: str,
+    project: str = "torchrl_sherpa",
+    config: dict[str, Any] | None = None,
+    wandb_id: str | None = None,
+    wandb_mode: str | None = None,
+):
+    """A :mod:`torchrl.record.loggers` logger writing under ``run_dir``.
+
+    ``backend``: ``"csv"``, ``"tensorboard"``, ``"wandb"`` or ``"none"``. For W&B, when no API key
+    is configured (``WANDB_API_KEY`` or a netrc entry) or ``WANDB_MODE`` is ``offline``/``disabled``,
+    the run is logged offline under ``run_dir/wandb`` (sync it later with ``wandb sync``) and
+    a message says so; it never waits on a login prompt.
+    """
+    from torchrl.record.loggers import CSVLogger, TensorboardLogger, WandbLogger
+
+    if backend in (None, "", "none"):
+        return None
+    if backend == "csv":
+        return CSVLogger(exp_name=exp_name, log_dir=run_dir)
+    if backend == "tensorboard":
+        return TensorboardLogger(exp_name=exp_name, log_dir=run_dir)
+    if backend == "wandb":
+        mode = wandb_mode or os.environ.get("WANDB_MODE", "")
+        if mode not in ("offline", "disabled") and not _wandb_has_key():
+            log.warning(
+                "W&B: no API key found (set WANDB_API_KEY or run `wandb login`); logging offline "
+                "to %s/wandb. Upload later with `wandb sync`.",
+                run_dir,
+            )
+            mode = "offline"
+        os.environ.setdefault("WANDB_SILENT", "true")
+        kwargs: dict[str, Any] = {"config": config or {}, "resume": "allow"}
+        if mode == "disabled":
+            kwargs["mode"] = "disabled"
+        return WandbLogger(
+            exp_name=exp_name,
+            offline=mode == "offline",
+            save_dir=run_dir,
+            project=project,
+            id=wandb_id,
+            **kwargs,
+        )
+    raise ValueError(f"Unknown logger backend {backend!r}: use csv, tensorboard, wandb or none.")

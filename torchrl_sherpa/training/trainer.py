@@ -1,0 +1,414 @@
+"""Assembly of a SHERPA run on TorchRL's :class:`~torchrl.trainers.Trainer`.
+
+The loop itself is TorchRL's: the collector yields batches, ``batch_process`` routes them into
+D_H / D_RL, ``process_optim_batch`` draws the balanced batch, the optimisation stepper applies
+the SAC loss, ``post_optim`` steps the target updater once per gradient step, and
+``post_steps_log`` evaluates. What we add are the hooks, and the run-level concerns the Trainer
+does not own: the run directory, ``summary.json``, and our checkpoints (the Trainer's own
+checkpointing does not dump replay storages or the relay's generator).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import random
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.trainers import DefaultOptimizationStepper, Trainer
+
+from torchrl_sherpa.checkpoint import save_checkpoint
+from torchrl_sherpa.envs import POLICY_OBS_KEY, make_env, task_spec
+from torchrl_sherpa.heuristics import make_heuristic
+from torchrl_sherpa.metrics import auc
+from torchrl_sherpa.relay import RelayPolicy
+from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
+from torchrl_sherpa.training.evaluation import evaluate_success, fit_obs_norm
+from torchrl_sherpa.training.factories import (
+    make_collector,
+    make_logger,
+    make_optimizer,
+    make_qvalue,
+    make_sac_actor,
+    make_sac_loss,
+    make_target_updater,
+    running_norms,
+)
+
+__all__ = [
+    "NonFiniteLossError",
+    "GuardedOptimizationStepper",
+    "EvalHook",
+    "SherpaRun",
+    "build_run",
+    "train",
+    "validate_config",
+]
+
+log = logging.getLogger(__name__)
+
+METHODS = ("sherpa",)
+
+
+class NonFiniteLossError(FloatingPointError):
+    """A loss term or a parameter became NaN/inf."""
+
+
+class GuardedOptimizationStepper(DefaultOptimizationStepper):
+    """:class:`~torchrl.trainers.DefaultOptimizationStepper` that refuses non-finite losses.
+
+    Before the backward pass each loss term is checked; a NaN/inf raises
+    :class:`NonFiniteLossError` naming the term and the update count (``on_nonfinite="raise"``),
+    or the batch is skipped and counted in :attr:`skipped` (``on_nonfinite="skip"``).
+    """
+
+    def __init__(self, on_nonfinite: str = "raise") -> None:
+        super().__init__()
+        if on_nonfinite not in ("raise", "skip"):
+            raise ValueError(f"on_nonfinite must be 'raise' or 'skip', got {on_nonfinite!r}.")
+        self.on_nonfinite = on_nonfinite
+        self.skipped = 0
+        self.updates = 0
+
+    def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
+        losses = trainer.compute_loss(sub_batch)
+        terms = {k: v for k, v in losses.items() if k.startswith("loss")}
+        total = sum(terms.values())
+        if not bool(torch.isfinite(total)):
+            bad = [k for k, v in terms.items() if not bool(torch.isfinite(v).all())]
+            if self.on_nonfinite == "skip":
+                self.skipped += 1
+                trainer.optimizer.zero_grad(set_to_none=True)
+                return losses.detach()
+            raise NonFiniteLossError(
+                f"Non-finite loss in {', '.join(bad)} at update {self.updates} "
+                f"(frame {trainer.collected_frames}); the last checkpoint is kept. "
+                "Set optim.on_nonfinite=skip to skip such batches instead."
+            )
+        total.backward()
+        trainer.optimizer.step()
+        trainer.optimizer.zero_grad(set_to_none=True)
+        self.updates += 1
+        return losses.detach()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"skipped": self.skipped, "updates": self.updates}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.skipped = int(state_dict.get("skipped", 0))
+        self.updates = int(state_dict.get("updates", 0))
+
+
+class EvalHook:
+    """Evaluates the actor alone, deterministically, every ``every_frames`` collected frames.
+
+    Registered at ``post_steps_log``. Keeps the curve ``[(frames, success), ...]``, logs
+    ``eval/success`` at the exact frame count, and shows the latest value on the Trainer's bar.
+    """
+
+    def __init__(
+        self,
+        env: EnvBase,
+        actor,
+        every_frames: int,
+        episodes: int,
+        max_steps: int,
+        logger=None,
+    ) -> None:
+        if every_frames < 1 or episodes < 1:
+            raise ValueError("eval.every_frames and eval.episodes must be >= 1.")
+        self.env = env
+        self.actor = actor
+        self.every_frames = int(every_frames)
+        self.episodes = int(episodes)
+        self.max_steps = int(max_steps)
+        self.logger = logger
+        self.curve: list[tuple[int, float]] = []
+        self.next_eval = 0
+        self.trainer: Trainer | None = None
+        self.seconds = 0.0
+
+    def evaluate(self, frames: int) -> float:
+        t0 = time.perf_counter()
+        success = evaluate_success(self.env, self.actor, self.episodes, self.max_steps)
+        self.seconds += time.perf_counter() - t0
+        self.curve.append((int(frames), success))
+        if self.logger is not None:
+            self.logger.log_scalar("eval/success", success, step=int(frames))
+        trainer = self.trainer
+        if trainer is not None and getattr(trainer, "progress_bar", False):
+            # the Trainer has no public setter for its bar text; this is the entry _log fills
+            trainer._pbar_str["eval_success"] = success
+        log.info("frames %d: eval success %.3f", frames, success)
+        return success
+
+    def __call__(self, batch: TensorDictBase | None) -> None:
+        frames = self.trainer.collected_frames
+        if frames >= self.next_eval or frames >= self.trainer.total_frames:
+            self.evaluate(frames)
+            self.next_eval = (frames // self.every_frames + 1) * self.every_frames
+        return None
+
+    def _initial(self) -> None:
+        if not self.curve:  # the untrained actor, at frame 0 (not again on resume)
+            self.evaluate(self.trainer.collected_frames)
+            self.next_eval = self.every_frames
+
+    def register(self, trainer: Trainer, name: str = "eval") -> None:
+        self.trainer = trainer
+        trainer.register_op("setup", self._initial)
+        trainer.register_op("post_steps_log", self)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"curve": list(self.curve), "next_eval": self.next_eval}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.curve = [tuple(x) for x in state["curve"]]
+        self.next_eval = int(state["next_eval"])
+
+
+@dataclass
+class SherpaRun:
+    """Everything a run is made of; :func:`build_run` fills it and :func:`train` drives it."""
+
+    cfg: DictConfig
+    run_dir: Path
+    env: EnvBase
+    eval_env: EnvBase
+    actor: Any
+    heuristic: Any
+    policy: Any
+    loss: Any
+    optimizer: torch.optim.Optimizer
+    target_updater: Any
+    replay: SourceSplitReplayBuffer
+    collector: Any
+    logger: Any
+    trainer: Trainer
+    eval_hook: EvalHook
+    stepper: GuardedOptimizationStepper
+    extras: dict = field(default_factory=dict)
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Refuses a bad config before anything is built, with a message that names the fix."""
+    task_spec(cfg.env.task)  # ValueError naming known tasks
+    if cfg.method not in METHODS:
+        raise ValueError(f"Unknown method {cfg.method!r}. Methods: {', '.join(METHODS)}.")
+    make_heuristic(cfg.env.task, cfg.heuristic.variant)  # ValueError naming tasks / variants
+    spec = task_spec(cfg.env.task)
+    n = cfg.relay.num_segments
+    if not isinstance(n, int) or n < 1 or n > spec.max_episode_steps:
+        raise ValueError(
+            f"relay.num_segments={n!r} is impossible for {cfg.env.task}: it must be an integer in "
+            f"[1, {spec.max_episode_steps}] (episodes have {spec.max_episode_steps} steps)."
+        )
+    SourceSplitReplayBuffer._check_batch_size(cfg.replay_buffer.batch_size)
+    if cfg.collector.frames_per_batch % cfg.env.num_envs:
+        raise ValueError(
+            f"collector.frames_per_batch={cfg.collector.frames_per_batch} is not divisible by "
+            f"env.num_envs={cfg.env.num_envs}: use a multiple of {cfg.env.num_envs}."
+        )
+    if cfg.collector.total_frames < cfg.collector.frames_per_batch:
+        raise ValueError("collector.total_frames must be >= collector.frames_per_batch.")
+
+
+def _seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def build_run(cfg: DictConfig, run_dir: str | os.PathLike) -> SherpaRun:
+    """Builds envs, networks, relay, buffers, loss, collector, logger and the Trainer with hooks."""
+    validate_config(cfg)
+    run_dir = Path(run_dir)
+    seed = int(cfg.seed)
+    _seed_everything(seed)
+    device = torch.device(cfg.device)
+    spec = task_spec(cfg.env.task)
+    max_steps = spec.max_episode_steps
+
+    env = make_env(
+        cfg.env.task, num_envs=cfg.env.num_envs, seed=seed, device="cpu", parallel=cfg.env.parallel
+    )
+    eval_env = make_env(cfg.env.task, num_envs=cfg.eval.num_envs, seed=seed + 10_000, device="cpu")
+
+    hidden = tuple(cfg.network.hidden)
+    obs_norm = bool(cfg.network.obs_norm)
+    actor = make_sac_actor(env, hidden, cfg.network.activation, device=device, obs_norm=obs_norm)
+    qvalue = make_qvalue(env, hidden, cfg.network.activation, device=device, obs_norm=obs_norm)
+    heuristic = make_heuristic(cfg.env.task, cfg.heuristic.variant)
+    generator = torch.Generator().manual_seed(seed)
+    policy = RelayPolicy(
+        actor, heuristic, num_segments=cfg.relay.num_segments, max_episode_steps=max_steps,
+        generator=generator,
+    )
+    norm_frames = 0
+    if obs_norm:
+        # frozen statistics from a few relay episodes (random actor + heuristic) before the
+        # loss copies the networks; these frames are reported as "norm_frames"
+        norm_frames = fit_obs_norm(
+            running_norms(actor, qvalue), env, heuristic, cfg.network.obs_norm_episodes,
+            max_steps, seed,
+        )
+    loss = make_sac_loss(actor, qvalue, gamma=cfg.optim.gamma, alpha_init=cfg.optim.alpha_init)
+    optimizer = make_optimizer(loss, lr=cfg.optim.lr, alpha_lr=cfg.optim.alpha_lr)
+    target_updater = make_target_updater(
+        loss, cfg.optim.target_update, cfg.optim.hard_update_interval, cfg.optim.tau
+    )
+    rb_gen = torch.Generator().manual_seed(seed + 1)
+    d_h, d_rl = make_source_buffers(cfg.replay_buffer.size, generator=rb_gen)
+    replay = SourceSplitReplayBuffer(
+        d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts
+    )
+    collector = make_collector(
+        env, policy, cfg.collector.frames_per_batch, cfg.collector.total_frames, device=device
+    )
+    logger = make_logger(
+        cfg.logger.backend,
+        str(run_dir),
+        exp_name=cfg.logger.exp_name or f"{cfg.method}_{cfg.env.task}_s{seed}",
+        project=cfg.logger.project,
+        config=OmegaConf.to_container(cfg, resolve=True),
+    )
+    stepper = GuardedOptimizationStepper(cfg.optim.on_nonfinite)
+    optim_steps = max(1, int(round(cfg.collector.frames_per_batch * cfg.optim.utd_ratio)))
+    trainer = Trainer(
+        collector=collector,
+        total_frames=cfg.collector.total_frames,
+        frame_skip=1,
+        optim_steps_per_batch=optim_steps,
+        loss_module=loss,
+        optimizer=optimizer,
+        optimization_stepper=stepper,
+        logger=logger,
+        clip_grad_norm=False,
+        clip_norm=None,
+        progress_bar=bool(cfg.progress_bar),
+        log_interval=cfg.logger.log_interval,
+        save_trainer_file=None,
+    )
+    replay.register(trainer)
+    # once per gradient step (the Trainer's TargetNetUpdaterHook would step once per batch)
+    trainer.register_op("post_optim", target_updater.step)
+    eval_hook = EvalHook(eval_env, actor, cfg.eval.every_frames, cfg.eval.episodes, max_steps, logger)
+    eval_hook.register(trainer)
+    return SherpaRun(
+        cfg=cfg, run_dir=run_dir, env=env, eval_env=eval_env, actor=actor, heuristic=heuristic,
+        policy=policy, loss=loss, optimizer=optimizer, target_updater=target_updater,
+        replay=replay, collector=collector, logger=logger, trainer=trainer, eval_hook=eval_hook,
+        stepper=stepper, extras={"norm_frames": norm_frames},
+    )
+
+
+def _state(run: SherpaRun) -> dict[str, Any]:
+    return {
+        "task": run.cfg.env.task,
+        "method": run.cfg.method,
+        "frames": int(run.trainer.collected_frames),
+        "loss": run.loss.state_dict(),
+        "policy": run.policy.state_dict(),
+        "optimizer": run.optimizer.state_dict(),
+        "target_updater_counter": getattr(run.target_updater, "counter", None),
+        "stepper": run.stepper.state_dict(),
+        "eval": run.eval_hook.state_dict(),
+        "routed_frames": run.replay.routed_frames,
+        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
+    }
+
+
+class CheckpointHook:
+    """Saves a checkpoint every ``every_frames`` collected frames (``post_steps``)."""
+
+    def __init__(self, run: SherpaRun, every_frames: int, keep: int) -> None:
+        self.run = run
+        self.every_frames = int(every_frames)
+        self.keep = int(keep)
+        self.next_save = self.every_frames
+        self.seconds = 0.0
+
+    def save(self) -> Path:
+        t0 = time.perf_counter()
+        path = save_checkpoint(
+            self.run.run_dir / "checkpoints",
+            self.run.trainer.collected_frames,
+            _state(self.run),
+            buffers={"d_h": self.run.replay.heuristic_buffer, "d_rl": self.run.replay.actor_buffer},
+            keep=self.keep,
+        )
+        self.seconds += time.perf_counter() - t0
+        return path
+
+    def __call__(self) -> None:
+        if self.every_frames > 0 and self.run.trainer.collected_frames >= self.next_save:
+            self.save()
+            frames = self.run.trainer.collected_frames
+            self.next_save = (frames // self.every_frames + 1) * self.every_frames
+
+
+def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
+    """Runs SHERPA as configured and writes ``summary.json`` in ``run_dir``; returns the summary."""
+    run_dir = Path(run_dir)
+    summary_path = run_dir / "summary.json"
+    validate_config(cfg)  # refuse before making anything
+    run_dir.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, run_dir / "config.yaml")
+    t0 = time.perf_counter()
+    run = build_run(cfg, run_dir)
+    ckpt = CheckpointHook(run, cfg.checkpoint.every_frames, cfg.checkpoint.keep)
+    run.trainer.register_op("post_steps", ckpt)
+    spec = task_spec(cfg.env.task)
+    heuristic_success = None
+    if cfg.eval.heuristic_baseline:
+        heuristic_success = evaluate_success(
+            run.eval_env, run.heuristic, cfg.eval.episodes, spec.max_episode_steps
+        )
+    try:
+        run.trainer.train()
+    finally:
+        ckpt.save()
+    wall = time.perf_counter() - t0
+    curve = run.eval_hook.curve
+    frames = [f for f, _ in curve]
+    succ = [s for _, s in curve]
+    summary = {
+        "task": cfg.env.task,
+        "method": cfg.method,
+        "variant": cfg.heuristic.variant,
+        "num_segments": cfg.relay.num_segments,
+        "seed": int(cfg.seed),
+        "total_frames": int(run.trainer.collected_frames),
+        "eval_curve": {"frames": frames, "success": succ},
+        "max_success": 100.0 * max(succ) if succ else float("nan"),
+        "final_success": 100.0 * succ[-1] if succ else float("nan"),
+        "auc": auc(frames, succ, t_max=run.trainer.collected_frames) if succ else float("nan"),
+        "heuristic_success": None if heuristic_success is None else 100.0 * heuristic_success,
+        "norm_frames": run.extras["norm_frames"],
+        "updates": run.stepper.updates,
+        "skipped_updates": run.stepper.skipped,
+        "buffer_sizes": {"d_h": len(run.replay.heuristic_buffer), "d_rl": len(run.replay.actor_buffer)},
+        "wall_time_s": wall,
+        "eval_time_s": run.eval_hook.seconds,
+        "checkpoint_time_s": ckpt.seconds,
+        "run_dir": str(run_dir),
+    }
+    tmp = summary_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, summary_path)
+    if run.logger is not None:
+        for k in ("max_success", "auc", "final_success"):
+            run.logger.log_scalar(f"summary/{k}", summary[k], step=summary["total_frames"])
+        finish = getattr(getattr(run.logger, "experiment", None), "finish", None)
+        if callable(finish) and cfg.logger.backend == "wandb":
+            finish()
+    return summary
