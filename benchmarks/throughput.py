@@ -1,0 +1,159 @@
+"""Training throughput: torchrl_sherpa's SHERPA loop vs Stable-Baselines3 SAC+HER, side by side.
+
+Same settings for both: one env, UTD 1 (one gradient step per env step), batch 512, MLP 256x3,
+``learning_starts`` warm-up excluded from the timing. Prints env-steps/s for each, the ratio,
+and a profile of where our loop's time goes (env step, heuristic, sampling, update).
+
+    python benchmarks/throughput.py --task FetchPush-v4 --steps 1500
+
+Needs the ``bench`` extra (``pip install -e .[bench]``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import open_dict
+
+from pathlib import Path
+import tempfile
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, seed: int = 0) -> dict:
+    from torchrl_sherpa.training import build_run
+
+    with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
+        cfg = compose(
+            "sherpa_sac",
+            overrides=[
+                f"env.task={task}", f"seed={seed}", f"collector.total_frames={learning_starts + steps}",
+                f"collector.learning_starts={learning_starts}", f"collector.frames_per_batch={frames_per_batch}",
+                "eval.every_frames=100000000", "eval.episodes=1", "eval.num_envs=1",
+                "checkpoint.every_frames=0", "logger.backend=none", "progress_bar=false",
+            ],
+        )
+    run = build_run(cfg, tempfile.mkdtemp())
+    marks = {}
+
+    def mark():
+        f = run.trainer.collected_frames
+        if "t0" not in marks and f >= learning_starts:
+            marks["t0"], marks["f0"] = time.perf_counter(), f
+        marks["t1"], marks["f1"] = time.perf_counter(), f
+
+    run.trainer.register_op("post_steps", mark)
+    run.trainer.train()
+    rate = (marks["f1"] - marks["f0"]) / (marks["t1"] - marks["t0"])
+    prof = profile(run, task)
+    return {"steps_per_s": rate, "profile_ms_per_step": prof}
+
+
+def profile(run, task: str, n: int = 200) -> dict:
+    """Per-component cost, in ms per env step at UTD 1."""
+    from torchrl_sherpa.envs import make_env
+
+    env = make_env(task, seed=1)
+    td = env.reset()
+    t = time.perf_counter()
+    for _ in range(n):
+        td = env.rand_step(td)
+        td = env.step_mdp(td) if hasattr(env, "step_mdp") else td["next"]
+        if td["done"].any():
+            td = env.reset()
+    env_ms = 1e3 * (time.perf_counter() - t) / n
+    batch = run.replay.sample()
+    h = run.heuristic
+    one = batch[:1].select(*h.in_keys)
+    t = time.perf_counter()
+    for _ in range(n):
+        h(one.copy())
+    heur_ms = 1e3 * (time.perf_counter() - t) / n
+    actor = run.actor
+    t = time.perf_counter()
+    with torch.no_grad():
+        for _ in range(n):
+            actor(batch[:1].select(*actor.in_keys).copy())
+    actor_ms = 1e3 * (time.perf_counter() - t) / n
+    t = time.perf_counter()
+    for _ in range(50):
+        run.replay.sample()
+    sample_ms = 1e3 * (time.perf_counter() - t) / 50
+    t = time.perf_counter()
+    for _ in range(30):
+        losses = run.loss(batch)
+        sum(v for k, v in losses.items() if k.startswith("loss")).backward()
+        run.optimizer.step()
+        run.optimizer.zero_grad(set_to_none=True)
+        run.target_updater.step()
+    update_ms = 1e3 * (time.perf_counter() - t) / 30
+    return {"env_step": env_ms, "heuristic": heur_ms, "actor_forward": actor_ms, "sample_512": sample_ms, "sac_update_512": update_ms}
+
+
+def sb3(task: str, steps: int, learning_starts: int, seed: int = 0) -> dict:
+    import gymnasium as gym
+    from stable_baselines3 import SAC, HerReplayBuffer
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from torchrl_sherpa.envs.make import _register_suites, task_spec
+
+    _register_suites(task_spec(task).suite)
+    env = gym.make(task)
+    marks = {}
+
+    class Mark(BaseCallback):
+        def _on_step(self) -> bool:
+            if "t0" not in marks and self.num_timesteps >= learning_starts:
+                marks["t0"], marks["f0"] = time.perf_counter(), self.num_timesteps
+            marks["t1"], marks["f1"] = time.perf_counter(), self.num_timesteps
+            return True
+
+    model = SAC(
+        "MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
+        batch_size=512, learning_starts=learning_starts, train_freq=1, gradient_steps=1,
+        policy_kwargs=dict(net_arch=[256, 256, 256]), seed=seed, device="cpu", verbose=0,
+    )
+    model.learn(learning_starts + steps, callback=Mark())
+    return {"steps_per_s": (marks["f1"] - marks["f0"]) / (marks["t1"] - marks["t0"])}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--task", default="FetchPush-v4")
+    p.add_argument("--steps", type=int, default=1500, help="timed env steps after learning_starts")
+    p.add_argument("--learning-starts", type=int, default=1000)
+    p.add_argument("--frames-per-batch", type=int, default=10)
+    p.add_argument("--json", default=None, help="also write the figures here")
+    a = p.parse_args()
+    r_ours = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch)
+    r_sb3 = sb3(a.task, a.steps, a.learning_starts)
+    ratio = r_ours["steps_per_s"] / r_sb3["steps_per_s"]
+    out = {
+        "task": a.task, "steps": a.steps, "machine": f"{platform.processor() or platform.machine()}, "
+        f"{torch.get_num_threads()} torch threads", "torch": torch.__version__,
+        "ours_steps_per_s": r_ours["steps_per_s"], "sb3_steps_per_s": r_sb3["steps_per_s"], "ratio": ratio,
+        "profile_ms_per_step": r_ours["profile_ms_per_step"],
+    }
+    prof = out["profile_ms_per_step"]
+    loop_ms = 1e3 / r_ours["steps_per_s"]
+    accounted = prof["env_step"] + prof["heuristic"] + prof["actor_forward"] + prof["sample_512"] + prof["sac_update_512"]
+    print(f"torchrl_sherpa SHERPA: {r_ours['steps_per_s']:.1f} env-steps/s ({loop_ms:.1f} ms/step)")
+    print(f"SB3 SAC+HER:           {r_sb3['steps_per_s']:.1f} env-steps/s")
+    print(f"ratio ours/SB3:        {ratio:.2f}x")
+    print("profile (ms per env step at UTD 1):")
+    for k, v in prof.items():
+        print(f"  {k:16s} {v:7.2f}  ({100 * v / loop_ms:4.1f}% of the loop)")
+    print(f"  {'other (loop)':16s} {loop_ms - accounted:7.2f}  ({100 * (loop_ms - accounted) / loop_ms:4.1f}%)")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
