@@ -192,7 +192,7 @@ def make_env(
     if doubles:  # gymnasium-robotics gives float64, panda-gym float32
         env.append_transform(DoubleToFloat(in_keys=doubles))
     env.append_transform(
-        CatTensors(["observation", "desired_goal"], out_key=POLICY_OBS_KEY, del_keys=False)
+        CatTensors(["observation", "desired_goal"], out_key=POLICY_OBS_KEY, del_keys=False, sort=False)
     )
     env.append_transform(InitTracker())
     env.append_transform(StepCounter(max_steps=max_steps))

@@ -16,7 +16,7 @@ HEURISTICS: dict[str, dict[str, Callable[[], Heuristic]]] = {
     "FetchReach-v4": {
         "superior": lambda: ReachHeuristic(action_dim=4),
         # lower move velocity
-        "inferior": lambda: ReachHeuristic(action_dim=4, max_speed=0.1),
+        "inferior": lambda: ReachHeuristic(action_dim=4, max_speed=0.058),
     },
     "FetchPush-v4": {
         "superior": lambda: PushHeuristic(action_dim=4),
@@ -42,7 +42,7 @@ def make_heuristic(task: str, variant: str = "superior") -> Heuristic:
 
     Examples:
         >>> make_heuristic("FetchReach-v4", "inferior").max_speed
-        0.1
+        0.058
     """
     if task not in HEURISTICS:
         raise ValueError(

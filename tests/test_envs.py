@@ -1,0 +1,74 @@
+"""make_env on the real suites (MuJoCo Fetch, PyBullet Panda)."""
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from torchrl_sherpa.envs import POLICY_OBS_KEY, TASKS, make_env, task_spec
+
+OBS_DIMS = {
+    "FetchReach-v4": (10, 3), "FetchPush-v4": (25, 3), "FetchPickAndPlace-v4": (25, 3),
+    "FetchSlide-v4": (25, 3), "PandaReach-v3": (6, 3), "PandaPush-v3": (18, 3),
+    "PandaPickAndPlace-v3": (19, 3), "PandaStack-v3": (31, 6),
+}
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_layout_of_every_task(task):
+    env = make_env(task, seed=0)
+    obs_dim, goal_dim = OBS_DIMS[task]
+    td = env.rollout(3)
+    assert td["observation"].shape[-1] == obs_dim and td["observation"].dtype == torch.float32
+    assert td["desired_goal"].shape[-1] == goal_dim and td["achieved_goal"].shape[-1] == goal_dim
+    assert torch.equal(td[POLICY_OBS_KEY], torch.cat([td["observation"], td["desired_goal"]], -1))
+    assert td["next", "is_success"].dtype == torch.bool and td["next", "is_success"].shape[-1] == 1
+    assert td["is_init"][0].item() and not td["is_init"][1].item()
+    assert td["next", "step_count"].flatten().tolist() == [1, 2, 3]
+    assert set(td["next", "reward"].flatten().tolist()) <= {-1.0, 0.0}  # sparse reward kept
+    env.close()
+
+
+@pytest.mark.parametrize("task", ["FetchReach-v4", "PandaPush-v3"])
+def test_specs_and_truncation(task):
+    env = make_env(task, num_envs=2, seed=0)
+    check_env_specs(env)
+    td = env.rollout(task_spec(task).max_episode_steps, break_when_any_done=False)
+    # truncates at the episode length (Panda may also terminate earlier, on success)
+    assert bool(td["next", "done"][:, -1].all())
+    env.close()
+
+
+def test_parallel_batched_env():
+    env = make_env("FetchReach-v4", num_envs=2, parallel=True, seed=0)
+    try:
+        td = env.rollout(5)
+        assert td.batch_size == (2, 5)
+        assert not torch.equal(td["desired_goal"][0, 0], td["desired_goal"][1, 0])
+    finally:
+        env.close()
+
+
+def test_seeded_reset_is_reproducible():
+    a = make_env("FetchPush-v4", seed=3).reset()["observation_goal"]
+    b = make_env("FetchPush-v4", seed=3).reset()["observation_goal"]
+    c = make_env("FetchPush-v4", seed=4).reset()["observation_goal"]
+    assert torch.equal(a, b) and not torch.equal(a, c)
+
+
+def test_success_flag_follows_the_env():
+    from torchrl_sherpa.heuristics import make_heuristic
+
+    env = make_env("PandaReach-v3", seed=0)
+    td = env.rollout(50, make_heuristic("PandaReach-v3"))
+    assert bool(td["next", "is_success"].any())  # the reach heuristic gets there
+
+
+@pytest.mark.parametrize("bad", ["FetchFly-v0", "fetchreach-v4", ""])
+def test_unknown_task_names_the_known_ones(bad):
+    with pytest.raises(ValueError, match="FetchReach-v4"):
+        make_env(bad)
+
+
+def test_bad_num_envs():
+    with pytest.raises(ValueError, match="num_envs"):
+        make_env("FetchReach-v4", num_envs=0)
