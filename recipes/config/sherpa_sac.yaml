@@ -11,7 +11,11 @@ env:
   parallel: false
 
 heuristic:
-  variant: superior
+  variant: superior        # superior | inferior (paper §IV-C-3)
+  source: null             # or path/to/file.py:ClassName, module:ClassName (user code, checked first)
+
+# SHERPA+PR: add the heuristic's phase rewards (eq. 9-11) to the training reward
+phase_reward: false
 
 relay:
   num_segments: 2

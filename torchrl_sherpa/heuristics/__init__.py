@@ -8,16 +8,29 @@ Examples:
 """
 
 from torchrl_sherpa.heuristics.base import Heuristic, exclusive, move_towards
+from torchrl_sherpa.heuristics.loading import HeuristicValidationError, load_heuristic, validate_heuristic
 from torchrl_sherpa.heuristics.registry import HEURISTICS, VARIANTS, make_heuristic
-from torchrl_sherpa.heuristics.strategies import PushHeuristic, ReachHeuristic
+from torchrl_sherpa.heuristics.strategies import (
+    PickAndPlaceHeuristic,
+    PushHeuristic,
+    ReachHeuristic,
+    SlideHeuristic,
+    StackHeuristic,
+)
 
 __all__ = [
     "HEURISTICS",
     "VARIANTS",
     "Heuristic",
+    "HeuristicValidationError",
+    "PickAndPlaceHeuristic",
     "PushHeuristic",
     "ReachHeuristic",
+    "SlideHeuristic",
+    "StackHeuristic",
     "exclusive",
+    "load_heuristic",
+    "validate_heuristic",
     "make_heuristic",
     "move_towards",
 ]

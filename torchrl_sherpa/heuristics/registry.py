@@ -5,7 +5,13 @@ from __future__ import annotations
 from typing import Callable
 
 from torchrl_sherpa.heuristics.base import Heuristic
-from torchrl_sherpa.heuristics.strategies import PushHeuristic, ReachHeuristic
+from torchrl_sherpa.heuristics.strategies import (
+    PickAndPlaceHeuristic,
+    PushHeuristic,
+    ReachHeuristic,
+    SlideHeuristic,
+    StackHeuristic,
+)
 
 __all__ = ["HEURISTICS", "VARIANTS", "make_heuristic"]
 
@@ -23,6 +29,16 @@ HEURISTICS: dict[str, dict[str, Callable[[], Heuristic]]] = {
         # relaxed rule-satisfaction thresholds
         "inferior": lambda: PushHeuristic(action_dim=4, align_tol=0.04, height_tol=0.04),
     },
+    "FetchPickAndPlace-v4": {
+        "superior": lambda: PickAndPlaceHeuristic(),
+        # lower move velocity
+        "inferior": lambda: PickAndPlaceHeuristic(max_speed=0.25),
+    },
+    "FetchSlide-v4": {
+        "superior": lambda: SlideHeuristic(),
+        # no contact-angle correction
+        "inferior": lambda: SlideHeuristic(angle_correction=False),
+    },
     "PandaReach-v3": {
         "superior": lambda: ReachHeuristic(action_dim=3),
         "inferior": lambda: ReachHeuristic(action_dim=3, max_speed=0.1),
@@ -30,6 +46,14 @@ HEURISTICS: dict[str, dict[str, Callable[[], Heuristic]]] = {
     "PandaPush-v3": {
         "superior": lambda: PushHeuristic(action_dim=3, obj_slice=(6, 9), push_speed=0.3),
         "inferior": lambda: PushHeuristic(action_dim=3, obj_slice=(6, 9), align_tol=0.04, height_tol=0.04),
+    },
+    "PandaPickAndPlace-v3": {
+        "superior": lambda: PickAndPlaceHeuristic(obj_slice=(7, 10), width_slice=(6, 7), block=0.04),
+        "inferior": lambda: PickAndPlaceHeuristic(obj_slice=(7, 10), width_slice=(6, 7), block=0.04, max_speed=0.25),
+    },
+    "PandaStack-v3": {
+        "superior": lambda: StackHeuristic(),
+        "inferior": lambda: StackHeuristic(max_speed=0.3),
     },
 }
 

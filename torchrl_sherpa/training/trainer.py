@@ -28,9 +28,10 @@ from torchrl.trainers import DefaultOptimizationStepper, Trainer
 
 from torchrl_sherpa.checkpoint import save_checkpoint
 from torchrl_sherpa.envs import POLICY_OBS_KEY, make_env, task_spec
-from torchrl_sherpa.heuristics import make_heuristic
+from torchrl_sherpa.heuristics import load_heuristic, make_heuristic, validate_heuristic
 from torchrl_sherpa.metrics import auc
 from torchrl_sherpa.relay import RelayPolicy
+from torchrl_sherpa.rewards import PhaseReward
 from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
 from torchrl_sherpa.training.evaluation import evaluate_success, fit_obs_norm
 from torchrl_sherpa.training.factories import (
@@ -204,7 +205,8 @@ def validate_config(cfg: DictConfig) -> None:
     task_spec(cfg.env.task)  # ValueError naming known tasks
     if cfg.method not in METHODS:
         raise ValueError(f"Unknown method {cfg.method!r}. Methods: {', '.join(METHODS)}.")
-    make_heuristic(cfg.env.task, cfg.heuristic.variant)  # ValueError naming tasks / variants
+    if not cfg.heuristic.get("source"):
+        make_heuristic(cfg.env.task, cfg.heuristic.variant)  # ValueError naming tasks / variants
     spec = task_spec(cfg.env.task)
     n = cfg.relay.num_segments
     if not isinstance(n, int) or n < 1 or n > spec.max_episode_steps:
@@ -220,6 +222,16 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if cfg.collector.total_frames < cfg.collector.frames_per_batch:
         raise ValueError("collector.total_frames must be >= collector.frames_per_batch.")
+
+
+def make_task_heuristic(cfg: DictConfig, env: EnvBase):
+    """The run's heuristic: the built-in one of the task, or ``heuristic.source`` (checked on ``env``)."""
+    source = cfg.heuristic.get("source")
+    if source:
+        heuristic = load_heuristic(source)
+        validate_heuristic(heuristic, env)
+        return heuristic
+    return make_heuristic(cfg.env.task, cfg.heuristic.variant)
 
 
 def _seed_everything(seed: int) -> None:
@@ -238,8 +250,14 @@ def build_run(cfg: DictConfig, run_dir: str | os.PathLike) -> SherpaRun:
     spec = task_spec(cfg.env.task)
     max_steps = spec.max_episode_steps
 
+    probe = make_env(cfg.env.task, seed=seed)
+    heuristic = make_task_heuristic(cfg, probe)
+    probe.close()
+    # +PR: the condition set C_1..C_K is a set of predicates on the state (no heuristic state)
+    transforms = [PhaseReward(heuristic)] if cfg.phase_reward else []
     env = make_env(
-        cfg.env.task, num_envs=cfg.env.num_envs, seed=seed, device="cpu", parallel=cfg.env.parallel
+        cfg.env.task, num_envs=cfg.env.num_envs, seed=seed, device="cpu", parallel=cfg.env.parallel,
+        transforms=transforms,
     )
     eval_env = make_env(cfg.env.task, num_envs=cfg.eval.num_envs, seed=seed + 10_000, device="cpu")
 
@@ -247,7 +265,6 @@ def build_run(cfg: DictConfig, run_dir: str | os.PathLike) -> SherpaRun:
     obs_norm = bool(cfg.network.obs_norm)
     actor = make_sac_actor(env, hidden, cfg.network.activation, device=device, obs_norm=obs_norm)
     qvalue = make_qvalue(env, hidden, cfg.network.activation, device=device, obs_norm=obs_norm)
-    heuristic = make_heuristic(cfg.env.task, cfg.heuristic.variant)
     generator = torch.Generator().manual_seed(seed)
     policy = RelayPolicy(
         actor, heuristic, num_segments=cfg.relay.num_segments, max_episode_steps=max_steps,
@@ -386,6 +403,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
         "method": cfg.method,
         "variant": cfg.heuristic.variant,
         "num_segments": cfg.relay.num_segments,
+        "phase_reward": bool(cfg.phase_reward),
         "seed": int(cfg.seed),
         "total_frames": int(run.trainer.collected_frames),
         "eval_curve": {"frames": frames, "success": succ},

@@ -1,0 +1,37 @@
+"""Success rate of a heuristic alone: ``python recipes/eval_heuristic.py env.task=FetchPush-v4 episodes=500``.
+
+Prints the rate with a 95% Wilson interval and writes it as JSON (``out=...``, default
+``runs/heuristics/<task>_<variant>.json``). ``heuristic.source=file.py:Class`` evaluates user code.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
+
+
+@hydra.main(config_path="config", config_name="eval_heuristic", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    t0 = time.perf_counter()
+    result = evaluate_heuristic(
+        cfg.env.task, cfg.heuristic.variant, cfg.episodes, seed=cfg.seed, num_envs=cfg.num_envs,
+        source=cfg.heuristic.source,
+    )
+    result["wall_time_s"] = time.perf_counter() - t0
+    out = Path(cfg.out or f"runs/heuristics/{cfg.env.task}_{cfg.heuristic.source and 'user' or cfg.heuristic.variant}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(
+        f"{result['task']} {result['variant']}: {100 * result['success']:.1f}% "
+        f"(95% CI {100 * result['ci95'][0]:.1f}-{100 * result['ci95'][1]:.1f}) over {result['episodes']} episodes -> {out}"
+    )
+
+
+if __name__ == "__main__":
+    main()

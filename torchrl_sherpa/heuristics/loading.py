@@ -1,0 +1,106 @@
+"""Loading user-written heuristics (``path/to/file.py:ClassName`` or ``module:Class``) and checking them."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from pathlib import Path
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase
+
+__all__ = ["HeuristicValidationError", "load_heuristic", "validate_heuristic"]
+
+
+class HeuristicValidationError(ValueError):
+    """A heuristic that cannot drive the env (each check has its own message)."""
+
+
+def load_heuristic(source: str, **kwargs) -> TensorDictModuleBase:
+    """Instantiates a user heuristic from ``"path/to/file.py:ClassName"`` or ``"package.module:ClassName"``.
+
+    This executes the user's code: it is an explicit opt-in (``heuristic.source=...``).
+
+    Examples:
+        >>> h = load_heuristic("torchrl_sherpa.heuristics.strategies:ReachHeuristic", action_dim=4)
+        >>> type(h).__name__
+        'ReachHeuristic'
+    """
+    if ":" not in source:
+        raise ValueError(f"heuristic.source must look like 'path/to/file.py:ClassName' or 'module:ClassName', got {source!r}.")
+    where, name = source.rsplit(":", 1)
+    if where.endswith(".py"):
+        path = Path(where).expanduser().resolve()
+        if not path.is_file():
+            raise FileNotFoundError(f"heuristic.source: no file {path}.")
+        mod_name = f"_sherpa_user_heuristic_{path.stem}"
+        spec = importlib.util.spec_from_file_location(mod_name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[mod_name] = module
+        spec.loader.exec_module(module)
+    else:
+        module = importlib.import_module(where)
+    try:
+        cls = getattr(module, name)
+    except AttributeError:
+        raise ValueError(f"heuristic.source: {where} defines no {name!r}.") from None
+    obj = cls(**kwargs)
+    if not isinstance(obj, TensorDictModuleBase):
+        raise HeuristicValidationError(
+            f"{name} must be a tensordict.nn.TensorDictModuleBase (subclass torchrl_sherpa.heuristics.Heuristic)."
+        )
+    return obj
+
+
+def validate_heuristic(heuristic, env: EnvBase, batch: int = 16, action_key="action") -> None:
+    """Checks a heuristic on a sample batch of real states before training.
+
+    Checks, each with its own error: it runs; it writes ``action_key``; the action has the env's
+    action shape for a batch (so it is batched, not per-env Python code); it is finite; it lies
+    inside the action bounds; and each row depends on its own state only. Condition sets, when
+    present, must be bool ``[B, K]`` with at most one true per row.
+
+    Raises:
+        HeuristicValidationError
+    """
+    states = env.rollout(batch, break_when_any_done=False).reshape(-1)[:batch]
+    td = states.select(*heuristic.in_keys, strict=False)
+    missing = [k for k in heuristic.in_keys if k not in td.keys(True)]
+    if missing:
+        raise HeuristicValidationError(f"The heuristic reads {missing}, which the env does not provide (it gives {sorted(map(str, states.keys()))}).")
+    try:
+        out = heuristic(td.clone())
+    except Exception as err:
+        raise HeuristicValidationError(f"The heuristic raised {type(err).__name__} on a batch of {batch} states: {err}") from err
+    action = out.get(action_key, None) if hasattr(out, "get") else None
+    if action is None:
+        raise HeuristicValidationError(f"The heuristic wrote no {action_key!r} entry.")
+    spec = env.full_action_spec_unbatched[action_key]
+    expected = (batch, *spec.shape)
+    if tuple(action.shape) != expected:
+        raise HeuristicValidationError(
+            f"The heuristic's action has shape {tuple(action.shape)} for a batch of {batch}; expected {expected}. "
+            "Heuristics must be batched tensor code over the leading dimensions."
+        )
+    if not bool(torch.isfinite(action).all()):
+        raise HeuristicValidationError("The heuristic returned non-finite actions (NaN or inf).")
+    low, high = spec.space.low, spec.space.high
+    if bool((action < low - 1e-6).any() or (action > high + 1e-6).any()):
+        raise HeuristicValidationError(
+            f"The heuristic's actions leave the bounds [{low.min().item()}, {high.max().item()}] "
+            f"(got min {action.min().item():.3f}, max {action.max().item():.3f}): clamp them."
+        )
+    single = heuristic(td[:1].clone()).get(action_key)
+    if not torch.allclose(single, action[:1], atol=1e-5):
+        raise HeuristicValidationError("The heuristic's action for one state changes with the other states of the batch.")
+    cond_fn = getattr(heuristic, "conditions", None)
+    if callable(cond_fn) and getattr(heuristic, "num_conditions", 0):
+        cond = cond_fn(td.get(heuristic.observation_key), td.get(heuristic.goal_key))
+        if cond.dtype != torch.bool or tuple(cond.shape) != (batch, heuristic.num_conditions):
+            raise HeuristicValidationError(
+                f"conditions() must return a bool tensor of shape {(batch, heuristic.num_conditions)}, got {cond.dtype} {tuple(cond.shape)}."
+            )
+        if bool((cond.sum(-1) > 1).any()):
+            raise HeuristicValidationError("conditions() must be mutually exclusive: more than one holds on some state.")
