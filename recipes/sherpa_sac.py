@@ -8,23 +8,29 @@ directory (``runs/<task>/<method>/<variant>/seed<seed>``) receives the logs, che
 
 from __future__ import annotations
 
+import sys
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from torchrl_sherpa.training import train
+from torchrl_sherpa.training import TrainingInterrupted, train
 
 
 @hydra.main(config_path="config", config_name="sherpa_sac", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_dir = HydraConfig.get().runtime.output_dir
-    summary = train(cfg, run_dir)
+    try:
+        summary = train(cfg, run_dir)
+    except TrainingInterrupted as stop:
+        print(stop, file=sys.stderr)
+        sys.exit(130)
     print(
         f"{summary['method']} on {summary['task']} (seed {summary['seed']}): "
         f"max success {summary['max_success']:.1f}%, AUC {summary['auc']:.1f}%, "
         f"heuristic {summary['heuristic_success']}% after {summary['total_frames']} frames"
     )
-    print(f"run directory: {run_dir}")
+    print(f"run directory: {summary['run_dir']}")
 
 
 if __name__ == "__main__":

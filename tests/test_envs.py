@@ -17,13 +17,16 @@ OBS_DIMS = {
 def test_layout_of_every_task(task):
     env = make_env(task, seed=0)
     obs_dim, goal_dim = OBS_DIMS[task]
-    td = env.rollout(3)
+    td = env.rollout(3, break_when_any_done=False)
+    assert td.shape == (3,)
     assert td["observation"].shape[-1] == obs_dim and td["observation"].dtype == torch.float32
     assert td["desired_goal"].shape[-1] == goal_dim and td["achieved_goal"].shape[-1] == goal_dim
     assert torch.equal(td[POLICY_OBS_KEY], torch.cat([td["observation"], td["desired_goal"]], -1))
     assert td["next", "is_success"].dtype == torch.bool and td["next", "is_success"].shape[-1] == 1
-    assert td["is_init"][0].item() and not td["is_init"][1].item()
-    assert td["next", "step_count"].flatten().tolist() == [1, 2, 3]
+    assert td["is_init"][0].item()
+    if not td["next", "done"][:2].any():  # (a Panda episode can end on success at once)
+        assert not td["is_init"][1].item()
+        assert td["next", "step_count"].flatten().tolist() == [1, 2, 3]
     assert set(td["next", "reward"].flatten().tolist()) <= {-1.0, 0.0}  # sparse reward kept
     env.close()
 

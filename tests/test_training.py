@@ -176,3 +176,32 @@ def test_sherpa_learns_fetch_reach_within_5000_steps(tmp_path):
     summary = train(cfg, tmp_path)
     assert summary["total_frames"] <= 5000
     assert summary["max_success"] >= 90.0, summary["eval_curve"]
+
+
+def test_phase_reward_and_user_heuristic_runs(tmp_path):
+    src = f"{ROOT}/examples/llm_reach_heuristic.py:LLMReachHeuristic"
+    cfg = cfg_with(*TINY, "phase_reward=true", f"heuristic.source={src}")
+    from torchrl_sherpa.training import build_run
+
+    run = build_run(cfg, tmp_path)
+    run.trainer.train()
+    stored = run.replay.heuristic_buffer[:]
+    assert "phase_reward" in stored["next"].keys()
+    # the training reward is the env reward plus the phase bonus, and the bonus was paid
+    assert float(stored["next", "phase_reward"].sum()) > 0
+    assert set((stored["next", "reward"] - stored["next", "phase_reward"]).unique().tolist()) <= {-1.0, 0.0}
+
+
+def test_inferior_variant_and_bad_source(tmp_path):
+    cfg = cfg_with(*TINY, "heuristic.variant=inferior")
+    from torchrl_sherpa.training import build_run
+
+    assert build_run(cfg, tmp_path).heuristic.max_speed < 1.0
+    bad = tmp_path / "bad.py"
+    bad.write_text("import torch\nfrom torchrl_sherpa.heuristics import Heuristic\n"
+                   "class B(Heuristic):\n    def act(self, o, g, c):\n        return torch.zeros(3)\n"
+                   "    def conditions(self, o, g):\n        return torch.zeros(*o.shape[:-1], 0, dtype=torch.bool)\n")
+    from torchrl_sherpa.heuristics import HeuristicValidationError
+
+    with pytest.raises(HeuristicValidationError, match="shape"):
+        build_run(cfg_with(*TINY, f"heuristic.source={bad}:B"), tmp_path / "r2")

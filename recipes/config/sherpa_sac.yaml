@@ -4,6 +4,8 @@ method: sherpa
 seed: 0
 device: cpu
 progress_bar: true
+resume: null   # auto (latest checkpoint of this run directory, if any) | <run dir>
+force: false   # rerun even if the run directory already holds summary.json
 
 env:
   task: FetchPush-v4

@@ -15,7 +15,9 @@ from torchrl_sherpa.training.trainer import (
     GuardedOptimizationStepper,
     NonFiniteLossError,
     SherpaRun,
+    TrainingInterrupted,
     build_run,
+    restore_run,
     train,
     validate_config,
 )
@@ -25,6 +27,8 @@ __all__ = [
     "GuardedOptimizationStepper",
     "NonFiniteLossError",
     "SherpaRun",
+    "TrainingInterrupted",
+    "restore_run",
     "build_run",
     "episode_successes",
     "evaluate_success",

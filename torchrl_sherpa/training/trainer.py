@@ -26,7 +26,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.trainers import DefaultOptimizationStepper, Trainer
 
-from torchrl_sherpa.checkpoint import save_checkpoint
+from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints, load_checkpoint, save_checkpoint
 from torchrl_sherpa.envs import POLICY_OBS_KEY, make_env, task_spec
 from torchrl_sherpa.heuristics import load_heuristic, make_heuristic, validate_heuristic
 from torchrl_sherpa.metrics import auc
@@ -240,8 +240,15 @@ def _seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def build_run(cfg: DictConfig, run_dir: str | os.PathLike) -> SherpaRun:
-    """Builds envs, networks, relay, buffers, loss, collector, logger and the Trainer with hooks."""
+def build_run(
+    cfg: DictConfig, run_dir: str | os.PathLike, start_frames: int = 0, wandb_id: str | None = None
+) -> SherpaRun:
+    """Builds envs, networks, relay, buffers, loss, collector, logger and the Trainer with hooks.
+
+    ``start_frames > 0`` builds the run for a resume: the collector collects only the remaining
+    frames, the envs are re-seeded with ``seed + start_frames`` (gym envs cannot restore their
+    RNG), and the input normaliser is not refitted (its statistics come from the checkpoint).
+    """
     validate_config(cfg)
     run_dir = Path(run_dir)
     seed = int(cfg.seed)
@@ -271,7 +278,7 @@ def build_run(cfg: DictConfig, run_dir: str | os.PathLike) -> SherpaRun:
         generator=generator,
     )
     norm_frames = 0
-    if obs_norm:
+    if obs_norm and start_frames == 0:
         # frozen statistics from a few relay episodes (random actor + heuristic) before the
         # loss copies the networks; these frames are reported as "norm_frames"
         norm_frames = fit_obs_norm(
@@ -288,8 +295,11 @@ def build_run(cfg: DictConfig, run_dir: str | os.PathLike) -> SherpaRun:
     replay = SourceSplitReplayBuffer(
         d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts
     )
+    if start_frames:
+        env.set_seed(seed + int(start_frames))
     collector = make_collector(
-        env, policy, cfg.collector.frames_per_batch, cfg.collector.total_frames, device=device
+        env, policy, cfg.collector.frames_per_batch, cfg.collector.total_frames - int(start_frames),
+        device=device,
     )
     logger = make_logger(
         cfg.logger.backend,
@@ -297,6 +307,7 @@ def build_run(cfg: DictConfig, run_dir: str | os.PathLike) -> SherpaRun:
         exp_name=cfg.logger.exp_name or f"{cfg.method}_{cfg.env.task}_s{seed}",
         project=cfg.logger.project,
         config=OmegaConf.to_container(cfg, resolve=True),
+        wandb_id=wandb_id,
     )
     stepper = GuardedOptimizationStepper(cfg.optim.on_nonfinite)
     optim_steps = max(1, int(round(cfg.collector.frames_per_batch * cfg.optim.utd_ratio)))
@@ -315,6 +326,7 @@ def build_run(cfg: DictConfig, run_dir: str | os.PathLike) -> SherpaRun:
         log_interval=cfg.logger.log_interval,
         save_trainer_file=None,
     )
+    trainer.collected_frames = int(start_frames)
     replay.register(trainer)
     # once per gradient step (the Trainer's TargetNetUpdaterHook would step once per batch)
     trainer.register_op("post_optim", target_updater.step)
@@ -328,10 +340,16 @@ def build_run(cfg: DictConfig, run_dir: str | os.PathLike) -> SherpaRun:
     )
 
 
+def _wandb_id(logger) -> str | None:
+    exp = getattr(logger, "experiment", None)
+    return getattr(exp, "id", None) if exp is not None else None
+
+
 def _state(run: SherpaRun) -> dict[str, Any]:
     return {
         "task": run.cfg.env.task,
         "method": run.cfg.method,
+        "seed": int(run.cfg.seed),
         "frames": int(run.trainer.collected_frames),
         "loss": run.loss.state_dict(),
         "policy": run.policy.state_dict(),
@@ -340,8 +358,44 @@ def _state(run: SherpaRun) -> dict[str, Any]:
         "stepper": run.stepper.state_dict(),
         "eval": run.eval_hook.state_dict(),
         "routed_frames": run.replay.routed_frames,
+        "norm_frames": run.extras.get("norm_frames", 0),
+        "wandb_id": _wandb_id(run.logger),
         "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
     }
+
+
+def _buffers(run: SherpaRun) -> dict[str, Any]:
+    return {"d_h": run.replay.heuristic_buffer, "d_rl": run.replay.actor_buffer}
+
+
+def restore_run(run: SherpaRun, checkpoint: str | os.PathLike) -> dict[str, Any]:
+    """Loads a checkpoint into a run built by ``build_run(cfg, run_dir, start_frames=...)``."""
+    state = load_checkpoint(checkpoint, buffers=_buffers(run))
+    _check_compatible(state, run.cfg, checkpoint)
+    run.loss.load_state_dict(state["loss"])
+    run.policy.load_state_dict(state["policy"])
+    run.optimizer.load_state_dict(state["optimizer"])
+    if state.get("target_updater_counter") is not None and hasattr(run.target_updater, "counter"):
+        run.target_updater.counter = state["target_updater_counter"]
+    run.stepper.load_state_dict(state["stepper"])
+    run.eval_hook.load_state_dict(state["eval"])
+    run.replay.routed_frames = int(state["routed_frames"])
+    run.extras["norm_frames"] = state.get("norm_frames", 0)
+    run.trainer.collected_frames = int(state["frames"])
+    rng = state["rng"]
+    torch.set_rng_state(rng["torch"])
+    np.random.set_state(rng["numpy"])
+    random.setstate(rng["python"])
+    return state
+
+
+def _check_compatible(state: dict, cfg: DictConfig, where) -> None:
+    for key, want in (("task", cfg.env.task), ("method", cfg.method)):
+        if state.get(key) != want:
+            raise CheckpointError(
+                f"Checkpoint {where} is from {key}={state.get(key)!r}, but this run has {key}={want!r}: "
+                "resume with the config it was written with, or start a new run directory."
+            )
 
 
 class CheckpointHook:
@@ -351,20 +405,22 @@ class CheckpointHook:
         self.run = run
         self.every_frames = int(every_frames)
         self.keep = int(keep)
-        self.next_save = self.every_frames
+        frames = run.trainer.collected_frames
+        self.next_save = (frames // self.every_frames + 1) * self.every_frames if self.every_frames > 0 else 0
         self.seconds = 0.0
+        self.last: Path | None = None
 
     def save(self) -> Path:
         t0 = time.perf_counter()
-        path = save_checkpoint(
+        self.last = save_checkpoint(
             self.run.run_dir / "checkpoints",
             self.run.trainer.collected_frames,
             _state(self.run),
-            buffers={"d_h": self.run.replay.heuristic_buffer, "d_rl": self.run.replay.actor_buffer},
+            buffers=_buffers(self.run),
             keep=self.keep,
         )
         self.seconds += time.perf_counter() - t0
-        return path
+        return self.last
 
     def __call__(self) -> None:
         if self.every_frames > 0 and self.run.trainer.collected_frames >= self.next_save:
@@ -373,15 +429,52 @@ class CheckpointHook:
             self.next_save = (frames // self.every_frames + 1) * self.every_frames
 
 
+class TrainingInterrupted(RuntimeError):
+    """Raised by :func:`train` after a SIGINT/SIGTERM stop, once the checkpoint is written."""
+
+
+def _resume_point(cfg: DictConfig, run_dir: Path) -> Path | None:
+    resume = cfg.get("resume")
+    if not resume:
+        return None
+    ckpts = list_checkpoints(run_dir / "checkpoints")
+    if not ckpts:
+        if resume == "auto":
+            return None  # nothing to resume: a fresh start
+        raise CheckpointError(f"resume={resume}: no checkpoint under {run_dir / 'checkpoints'}.")
+    return ckpts[-1]
+
+
 def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
-    """Runs SHERPA as configured and writes ``summary.json`` in ``run_dir``; returns the summary."""
-    run_dir = Path(run_dir)
-    summary_path = run_dir / "summary.json"
+    """Runs SHERPA as configured and writes ``summary.json`` in ``run_dir``; returns the summary.
+
+    * A run directory that already holds ``summary.json`` returns that summary at once (so a
+      re-launched sweep skips finished runs), unless ``force=true``.
+    * ``resume=auto`` continues from the latest checkpoint in ``run_dir`` if any;
+      ``resume=<run dir>`` continues that run (its directory is used).
+    * SIGINT/SIGTERM finish the current batch, write a checkpoint and raise
+      :class:`TrainingInterrupted` naming the resume command.
+    """
     validate_config(cfg)  # refuse before making anything
+    resume = cfg.get("resume")
+    run_dir = Path(resume) if resume and resume != "auto" else Path(run_dir)
+    summary_path = run_dir / "summary.json"
+    if summary_path.is_file() and not cfg.get("force", False):
+        log.info("%s exists: this run is complete, returning its summary", summary_path)
+        return json.loads(summary_path.read_text())
+    ckpt_path = _resume_point(cfg, run_dir)
+    start_frames, wandb_id = 0, None
+    if ckpt_path is not None:
+        head = load_checkpoint(ckpt_path)  # validates the file before anything is built
+        _check_compatible(head, cfg, ckpt_path)
+        start_frames, wandb_id = int(head["frames"]), head.get("wandb_id")
+        log.info("resuming %s from %s (frame %d)", run_dir, ckpt_path, start_frames)
     run_dir.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(cfg, run_dir / "config.yaml")
     t0 = time.perf_counter()
-    run = build_run(cfg, run_dir)
+    run = build_run(cfg, run_dir, start_frames=start_frames, wandb_id=wandb_id)
+    if ckpt_path is not None:
+        restore_run(run, ckpt_path)
     ckpt = CheckpointHook(run, cfg.checkpoint.every_frames, cfg.checkpoint.keep)
     run.trainer.register_op("post_steps", ckpt)
     spec = task_spec(cfg.env.task)
@@ -390,10 +483,19 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
         heuristic_success = evaluate_success(
             run.eval_env, run.heuristic, cfg.eval.episodes, spec.max_episode_steps
         )
-    try:
-        run.trainer.train()
-    finally:
-        ckpt.save()
+    stopped = None
+    if run.trainer.collected_frames < cfg.collector.total_frames:
+        # an exception (e.g. NonFiniteLossError) propagates without a new checkpoint: the last
+        # periodic one, written before the fault, stays the latest
+        with run.trainer.stop_on_signal():
+            run.trainer.train()
+        stopped = run.trainer._stop_reason if run.trainer._stop_training else None
+    ckpt.save()
+    if stopped:
+        raise TrainingInterrupted(
+            f"Training stopped ({stopped}) at frame {run.trainer.collected_frames}; checkpoint "
+            f"{ckpt.last}. Continue with: resume={run_dir}"
+        )
     wall = time.perf_counter() - t0
     curve = run.eval_hook.curve
     frames = [f for f, _ in curve]
@@ -412,6 +514,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
         "auc": auc(frames, succ, t_max=run.trainer.collected_frames) if succ else float("nan"),
         "heuristic_success": None if heuristic_success is None else 100.0 * heuristic_success,
         "norm_frames": run.extras["norm_frames"],
+        "resumed_from": None if ckpt_path is None else str(ckpt_path),
         "updates": run.stepper.updates,
         "skipped_updates": run.stepper.skipped,
         "buffer_sizes": {"d_h": len(run.replay.heuristic_buffer), "d_rl": len(run.replay.actor_buffer)},

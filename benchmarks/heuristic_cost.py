@@ -1,0 +1,47 @@
+"""Cost of one heuristic call on 1,024 states, as a fraction of one env step (target < 5%).
+
+Both are timed side by side in this process:  python benchmarks/heuristic_cost.py
+"""
+
+from __future__ import annotations
+
+import time
+
+import torch
+
+from torchrl_sherpa.envs import make_env, task_spec
+from torchrl_sherpa.heuristics import HEURISTICS, make_heuristic
+
+
+def per_call(fn, n: int) -> float:
+    fn()
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t) / n
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    print("| task | env step (ms) | heuristic on 1024 states (ms) | ratio |")
+    print("|---|---|---|---|")
+    for task in sorted(HEURISTICS):
+        env = make_env(task, seed=0)
+        td = env.reset()
+        state = {"td": td}
+
+        def step():
+            out = env.rand_step(state["td"])
+            state["td"] = env.reset() if out["next", "done"].any() else env.step_mdp(out)
+
+        env_s = per_call(step, 200)
+        batch = env.rollout(8).reshape(-1)
+        h = make_heuristic(task)
+        big = batch.select(*h.in_keys)[torch.arange(1024) % batch.shape[0]]
+        h_s = per_call(lambda: h(big.copy()), 200)
+        print(f"| {task} | {1e3 * env_s:.3f} | {1e3 * h_s:.3f} | {100 * h_s / env_s:.1f}% |", flush=True)
+        env.close()
+
+
+if __name__ == "__main__":
+    main()

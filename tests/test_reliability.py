@@ -1,0 +1,110 @@
+"""Checkpoints, resume after SIGKILL, SIGTERM stop, skip of finished runs, bad checkpoints."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from test_training import ROOT, TINY, cfg_with
+
+from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints, load_checkpoint, save_checkpoint
+from torchrl_sherpa.training import build_run, restore_run, train
+
+LONG = [a for a in TINY if not a.startswith(("collector.total_frames", "checkpoint.every_frames", "eval.every_frames"))]
+LONG += ["collector.total_frames=600", "checkpoint.every_frames=100", "eval.every_frames=200", "checkpoint.keep=3"]
+
+
+def launch(run_dir, *extra):
+    env = dict(os.environ, WANDB_MODE="offline", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(
+        [sys.executable, str(ROOT / "recipes" / "sherpa_sac.py"), *LONG, f"hydra.run.dir={run_dir}", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, stdin=subprocess.DEVNULL,
+    )
+
+
+def wait_for_checkpoint(run_dir, proc, timeout=300):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if list_checkpoints(Path(run_dir) / "checkpoints"):
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"run ended before its first checkpoint: {proc.stderr.read()[-2000:]}")
+        time.sleep(0.2)
+    raise AssertionError("no checkpoint in time")
+
+
+def test_sigkill_then_resume_continues_counters_and_buffers(tmp_path):
+    proc = launch(tmp_path)
+    wait_for_checkpoint(tmp_path, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    ckpt = list_checkpoints(tmp_path / "checkpoints")[-1]
+    saved = load_checkpoint(ckpt)
+    assert 100 <= saved["frames"] < 600
+    assert not (tmp_path / "summary.json").exists()
+    # the buffers come back holding exactly what they held
+    cfg = cfg_with(*LONG, f"resume={tmp_path}")
+    run = build_run(cfg, tmp_path, start_frames=saved["frames"])
+    restore_run(run, ckpt)
+    assert len(run.replay) == saved["routed_frames"] == saved["frames"]
+    assert run.trainer.collected_frames == saved["frames"]
+    # and the resumed run finishes the same run
+    summary = train(cfg_with(*LONG, f"resume={tmp_path}"), tmp_path / "ignored")
+    assert summary["total_frames"] == 600
+    assert summary["resumed_from"] == str(ckpt)
+    frames = summary["eval_curve"]["frames"]
+    assert frames[0] == 0 and frames == sorted(frames) and frames[-1] == 600  # the curve continues
+    assert summary["buffer_sizes"]["d_h"] + summary["buffer_sizes"]["d_rl"] == 600
+    assert not (tmp_path / "ignored").exists()
+
+
+def test_sigterm_writes_a_checkpoint_and_says_how_to_resume(tmp_path):
+    proc = launch(tmp_path)
+    wait_for_checkpoint(tmp_path, proc)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err[-2000:]
+    assert "SIGTERM" in err and f"resume={tmp_path}" in err
+    last = load_checkpoint(list_checkpoints(tmp_path / "checkpoints")[-1])
+    assert last["frames"] < 600 and not (tmp_path / "summary.json").exists()
+
+
+def test_finished_run_returns_at_once(tmp_path):
+    (tmp_path / "summary.json").write_text(json.dumps({"done": True}))
+    t0 = time.time()
+    assert train(cfg_with(*TINY), tmp_path) == {"done": True}
+    assert time.time() - t0 < 5
+
+
+def test_truncated_checkpoint_gives_a_clear_error(tmp_path):
+    p = save_checkpoint(tmp_path, 10, {"x": torch.ones(100)})
+    data = (p / "state.pt").read_bytes()
+    (p / "state.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="truncated"):
+        load_checkpoint(p)
+    with pytest.raises(CheckpointError, match="No checkpoint"):
+        load_checkpoint(tmp_path / "nothing")
+
+
+def test_checkpoint_from_another_task_or_version_is_refused(tmp_path):
+    p = save_checkpoint(tmp_path / "checkpoints", 100, {"task": "FetchPush-v4", "method": "sherpa", "frames": 100})
+    with pytest.raises(CheckpointError, match="task='FetchPush-v4'"):
+        train(cfg_with(*TINY, f"resume={tmp_path}"), tmp_path)
+    state = torch.load(p / "state.pt", weights_only=False)
+    state["format_version"] = 999
+    torch.save(state, p / "state.pt")
+    with pytest.raises(CheckpointError, match="version"):
+        load_checkpoint(p)
+
+
+def test_keep_last_k_and_atomic_names(tmp_path):
+    for f in (10, 20, 30, 40):
+        save_checkpoint(tmp_path, f, {"f": f}, keep=2)
+    names = [p.name for p in list_checkpoints(tmp_path)]
+    assert names == ["ckpt_000000000030", "ckpt_000000000040"]
+    assert not list(tmp_path.glob("*.tmp"))
