@@ -3,36 +3,36 @@
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.envs.utils import ExplorationType
 
-from torchrl_sherpa.envs import make_env, task_spec
+from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.heuristics import HEURISTICS, exclusive, make_heuristic
-from torchrl_sherpa.training import evaluate_success
+from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
 
-# floors below the measured rates (docs/benchmarks.md) on the same seeded episodes
+# floors a little below the rates measured on the same seeded episodes (docs/heuristics.md:
+# seed 0, 10 envs; the first 100 of those 500 episodes are the ones played here)
 FLOORS = {
     ("FetchReach-v4", "superior"): 0.95,
-    ("FetchReach-v4", "inferior"): 0.4,
-    ("FetchPush-v4", "superior"): 0.85,
+    ("FetchPush-v4", "superior"): 0.9,
+    ("FetchPickAndPlace-v4", "superior"): 0.9,
+    ("FetchSlide-v4", "superior"): 0.25,
     ("PandaReach-v3", "superior"): 0.95,
-    ("PandaPush-v3", "superior"): 0.65,
+    ("PandaPush-v3", "superior"): 0.85,
+    ("PandaPickAndPlace-v3", "superior"): 0.75,
+    ("PandaStack-v3", "superior"): 0.6,
 }
 
 
 @pytest.mark.parametrize("task,variant", sorted(FLOORS))
 def test_success_floor(task, variant):
-    env = make_env(task, num_envs=8, seed=1)
-    rate = evaluate_success(env, make_heuristic(task, variant), 40, task_spec(task).max_episode_steps, ExplorationType.RANDOM)
-    env.close()
+    rate = evaluate_heuristic(task, variant, episodes=100, seed=0, num_envs=10)["success"]
     assert rate >= FLOORS[(task, variant)], rate
 
 
-def test_inferior_reach_is_worse_than_superior():
-    env = make_env("FetchReach-v4", num_envs=8, seed=2)
-    steps = task_spec("FetchReach-v4").max_episode_steps
-    sup = evaluate_success(env, make_heuristic("FetchReach-v4"), 40, steps, ExplorationType.RANDOM)
-    inf = evaluate_success(env, make_heuristic("FetchReach-v4", "inferior"), 40, steps, ExplorationType.RANDOM)
-    assert inf < sup
+@pytest.mark.parametrize("task", ["FetchReach-v4", "FetchPush-v4", "PandaReach-v3"])
+def test_inferior_is_clearly_worse(task):
+    sup = evaluate_heuristic(task, "superior", episodes=100, seed=0, num_envs=10)["success"]
+    inf = evaluate_heuristic(task, "inferior", episodes=100, seed=0, num_envs=10)["success"]
+    assert inf < sup - 0.05, (sup, inf)
 
 
 @pytest.mark.parametrize("task", sorted(HEURISTICS))

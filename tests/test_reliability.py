@@ -108,3 +108,23 @@ def test_keep_last_k_and_atomic_names(tmp_path):
     names = [p.name for p in list_checkpoints(tmp_path)]
     assert names == ["ckpt_000000000030", "ckpt_000000000040"]
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_wandb_without_a_key_falls_back_to_offline_and_says_so(tmp_path, monkeypatch, caplog):
+    from torchrl_sherpa.training import make_logger
+
+    for var in ("WANDB_API_KEY", "WANDB_MODE"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.netrc
+    monkeypatch.setenv("NETRC", str(tmp_path / "none"))
+    with caplog.at_level("WARNING"):
+        logger = make_logger("wandb", str(tmp_path), "t")
+    try:
+        assert logger.offline
+        assert "no API key" in caplog.text and "offline" in caplog.text
+        logger.log_scalar("x", 1.0, step=1)
+    finally:
+        logger.experiment.finish()
+    assert list((tmp_path / "wandb").glob("offline-run-*"))
+    with pytest.raises(ValueError, match="backend"):
+        make_logger("mlflow2", str(tmp_path), "t")

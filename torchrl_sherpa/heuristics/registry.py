@@ -39,7 +39,7 @@ HEURISTICS: dict[str, dict[str, Callable[[], Heuristic]]] = {
         # superior variant strikes along the gripper-puck line without it
         "superior": lambda: SlideHeuristic(angle_correction=False),
         # weaker strike (the paper removed a contact-angle correction; ours did not help)
-        "inferior": lambda: SlideHeuristic(angle_correction=False, strike_gain=3.0),
+        "inferior": lambda: SlideHeuristic(angle_correction=False, strike_gain=1.6),
     },
     "PandaReach-v3": {
         "superior": lambda: ReachHeuristic(action_dim=3),

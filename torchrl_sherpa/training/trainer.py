@@ -224,14 +224,19 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError("collector.total_frames must be >= collector.frames_per_batch.")
 
 
-def make_task_heuristic(cfg: DictConfig, env: EnvBase):
-    """The run's heuristic: the built-in one of the task, or ``heuristic.source`` (checked on ``env``)."""
+def make_task_heuristic(cfg: DictConfig):
+    """The run's heuristic: the built-in one of the task, or ``heuristic.source`` (user code,
+    checked on real states of the task by :func:`~torchrl_sherpa.heuristics.validate_heuristic`)."""
     source = cfg.heuristic.get("source")
-    if source:
-        heuristic = load_heuristic(source)
-        validate_heuristic(heuristic, env)
-        return heuristic
-    return make_heuristic(cfg.env.task, cfg.heuristic.variant)
+    if not source:
+        return make_heuristic(cfg.env.task, cfg.heuristic.variant)
+    heuristic = load_heuristic(source)
+    probe = make_env(cfg.env.task, seed=int(cfg.seed))
+    try:
+        validate_heuristic(heuristic, probe)
+    finally:
+        probe.close()
+    return heuristic
 
 
 def _seed_everything(seed: int) -> None:
@@ -257,9 +262,7 @@ def build_run(
     spec = task_spec(cfg.env.task)
     max_steps = spec.max_episode_steps
 
-    probe = make_env(cfg.env.task, seed=seed)
-    heuristic = make_task_heuristic(cfg, probe)
-    probe.close()
+    heuristic = make_task_heuristic(cfg)
     # +PR: the condition set C_1..C_K is a set of predicates on the state (no heuristic state)
     transforms = [PhaseReward(heuristic)] if cfg.phase_reward else []
     env = make_env(
@@ -279,8 +282,8 @@ def build_run(
     )
     norm_frames = 0
     if obs_norm and start_frames == 0:
-        # frozen statistics from a few relay episodes (random actor + heuristic) before the
-        # loss copies the networks; these frames are reported as "norm_frames"
+        # frozen statistics from a few episodes of mixed random and heuristic steps, fitted
+        # before the loss copies the networks; these frames are reported as "norm_frames"
         norm_frames = fit_obs_norm(
             running_norms(actor, qvalue), env, heuristic, cfg.network.obs_norm_episodes,
             max_steps, seed,
