@@ -94,7 +94,7 @@ def test_soft_update_moves_by_tau(reach_loss):
     "override,match",
     [
         ("env.task=FetchFly-v0", "Known tasks"),
-        ("method=ppo", "Methods"),
+        ("method=ppo", "Methods: sherpa, herpa, heuristic"),
         ("heuristic.variant=mediocre", "Variants"),
         ("relay.num_segments=0", "num_segments"),
         ("relay.num_segments=51", "num_segments"),
@@ -205,3 +205,24 @@ def test_inferior_variant_and_bad_source(tmp_path):
 
     with pytest.raises(HeuristicValidationError, match="shape"):
         build_run(cfg_with(*TINY, f"heuristic.source={bad}:B"), tmp_path / "r2")
+
+
+def test_herpa_runs_with_stepwise_injection(tmp_path):
+    from torchrl_sherpa import StepwiseInjectionPolicy
+    from torchrl_sherpa.training import build_run
+
+    cfg = cfg_with(*TINY, "method=herpa", "herpa.prob=0.25")
+    run = build_run(cfg, tmp_path)
+    assert isinstance(run.policy, StepwiseInjectionPolicy)
+    run.trainer.train()
+    assert run.stepper.updates > 0
+    n_h, n = len(run.replay.heuristic_buffer), len(run.replay)
+    assert n == 200 and abs(n_h / n - 0.25) < 0.1  # 200 Bernoulli(0.25) draws: sd ~0.03
+
+
+def test_heuristic_method_writes_the_same_summary(tmp_path):
+    summary = train(cfg_with(*TINY, "method=heuristic"), tmp_path)
+    assert summary["method"] == "heuristic" and summary["updates"] == 0
+    assert summary["max_success"] == summary["heuristic_success"] == 100.0  # FetchReach heuristic
+    assert summary["auc"] == pytest.approx(100.0)
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary

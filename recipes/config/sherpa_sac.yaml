@@ -1,6 +1,6 @@
 # SHERPA on SAC (paper §III-B). Every choice the paper leaves open is a field here; see
 # docs/choices in README.md for why each default is what it is.
-method: sherpa
+method: sherpa   # sherpa | herpa (step-wise injection) | heuristic (no learning)
 seed: 0
 device: cpu
 progress_bar: true
@@ -21,6 +21,9 @@ phase_reward: false
 
 relay:
   num_segments: 2
+
+herpa:
+  prob: 0.5   # per-step probability that the heuristic acts (method=herpa)
 
 collector:
   total_frames: 50_000

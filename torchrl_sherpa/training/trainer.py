@@ -24,13 +24,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType
 from torchrl.trainers import DefaultOptimizationStepper, Trainer
 
 from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints, load_checkpoint, save_checkpoint
 from torchrl_sherpa.envs import POLICY_OBS_KEY, make_env, task_spec
 from torchrl_sherpa.heuristics import load_heuristic, make_heuristic, validate_heuristic
 from torchrl_sherpa.metrics import auc
-from torchrl_sherpa.relay import RelayPolicy
+from torchrl_sherpa.relay import RelayPolicy, StepwiseInjectionPolicy
 from torchrl_sherpa.rewards import PhaseReward
 from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
 from torchrl_sherpa.training.evaluation import evaluate_success, fit_obs_norm
@@ -57,7 +58,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-METHODS = ("sherpa",)
+#: methods this trainer runs; each is a choice of components on the same loop
+METHODS = ("sherpa", "herpa", "heuristic")
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -276,10 +278,14 @@ def build_run(
     actor = make_sac_actor(env, hidden, cfg.network.activation, device=device, obs_norm=obs_norm)
     qvalue = make_qvalue(env, hidden, cfg.network.activation, device=device, obs_norm=obs_norm)
     generator = torch.Generator().manual_seed(seed)
-    policy = RelayPolicy(
-        actor, heuristic, num_segments=cfg.relay.num_segments, max_episode_steps=max_steps,
-        generator=generator,
-    )
+    if cfg.method == "herpa":
+        # HERPA: the same buffers and loss, step-wise injection instead of segments
+        policy = StepwiseInjectionPolicy(actor, heuristic, prob=cfg.herpa.prob, generator=generator)
+    else:
+        policy = RelayPolicy(
+            actor, heuristic, num_segments=cfg.relay.num_segments, max_episode_steps=max_steps,
+            generator=generator,
+        )
     norm_frames = 0
     if obs_norm and start_frames == 0:
         # frozen statistics from a few episodes of mixed random and heuristic steps, fitted
@@ -448,6 +454,47 @@ def _resume_point(cfg: DictConfig, run_dir: Path) -> Path | None:
     return ckpts[-1]
 
 
+def _write_summary(run_dir: Path, summary: dict[str, Any]) -> None:
+    path = run_dir / "summary.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, path)
+
+
+def _heuristic_only(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    """``method=heuristic``: no learning; the heuristic is evaluated like the actor would be.
+
+    Its success is constant over training, so the curve is that value at frame 0 and at
+    ``collector.total_frames`` and the summary has the same fields as a learning run's.
+    """
+    t0 = time.perf_counter()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, run_dir / "config.yaml")
+    spec = task_spec(cfg.env.task)
+    heuristic = make_task_heuristic(cfg)
+    env = make_env(cfg.env.task, num_envs=cfg.eval.num_envs, seed=int(cfg.seed) + 10_000)
+    try:
+        success = evaluate_success(
+            env, heuristic, cfg.eval.episodes, spec.max_episode_steps, ExplorationType.RANDOM
+        )
+    finally:
+        env.close()
+    frames = [0, int(cfg.collector.total_frames)]
+    succ = [success, success]
+    summary = {
+        "task": cfg.env.task, "method": "heuristic", "variant": cfg.heuristic.variant,
+        "num_segments": None, "phase_reward": False, "seed": int(cfg.seed),
+        "total_frames": frames[-1], "eval_curve": {"frames": frames, "success": succ},
+        "max_success": 100.0 * success, "final_success": 100.0 * success,
+        "auc": auc(frames, succ), "heuristic_success": 100.0 * success, "norm_frames": 0,
+        "resumed_from": None, "updates": 0, "skipped_updates": 0, "buffer_sizes": None,
+        "wall_time_s": time.perf_counter() - t0, "eval_time_s": time.perf_counter() - t0,
+        "checkpoint_time_s": 0.0, "run_dir": str(run_dir),
+    }
+    _write_summary(run_dir, summary)
+    return summary
+
+
 def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
     """Runs SHERPA as configured and writes ``summary.json`` in ``run_dir``; returns the summary.
 
@@ -465,6 +512,8 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
     if summary_path.is_file() and not cfg.get("force", False):
         log.info("%s exists: this run is complete, returning its summary", summary_path)
         return json.loads(summary_path.read_text())
+    if cfg.method == "heuristic":
+        return _heuristic_only(cfg, run_dir)
     ckpt_path = _resume_point(cfg, run_dir)
     start_frames, wandb_id = 0, None
     if ckpt_path is not None:
@@ -526,9 +575,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
         "checkpoint_time_s": ckpt.seconds,
         "run_dir": str(run_dir),
     }
-    tmp = summary_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, summary_path)
+    _write_summary(run_dir, summary)
     if run.logger is not None:
         for k in ("max_success", "auc", "final_success"):
             run.logger.log_scalar(f"summary/{k}", summary[k], step=summary["total_frames"])
