@@ -35,9 +35,14 @@ def test_layout_of_every_task(task):
 def test_specs_and_truncation(task):
     env = make_env(task, num_envs=2, seed=0)
     check_env_specs(env)
-    td = env.rollout(task_spec(task).max_episode_steps, break_when_any_done=False)
-    # truncates at the episode length (Panda may also terminate earlier, on success)
-    assert bool(td["next", "done"][:, -1].all())
+    steps = task_spec(task).max_episode_steps
+    td = env.rollout(steps + 5, break_when_any_done=False)
+    # truncated exactly when the episode length is reached (Panda may also terminate earlier,
+    # on success, and then restarts its count)
+    at_limit = td["next", "step_count"] == steps
+    assert torch.equal(td["next", "truncated"], at_limit)
+    assert bool((td["next", "done"] >= at_limit).all())
+    assert bool(at_limit.any()) or bool(td["next", "terminated"].any())
     env.close()
 
 
