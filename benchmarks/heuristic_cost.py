@@ -9,7 +9,7 @@ import time
 
 import torch
 
-from torchrl_sherpa.envs import make_env, task_spec
+from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.heuristics import HEURISTICS, make_heuristic
 
 

@@ -18,7 +18,6 @@ import time
 
 import torch
 from hydra import compose, initialize_config_dir
-from omegaconf import open_dict
 
 from pathlib import Path
 import tempfile

@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from omegaconf import open_dict
 
 from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.training import (

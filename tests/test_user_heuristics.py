@@ -3,7 +3,6 @@
 from pathlib import Path
 
 import pytest
-import torch
 
 from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.heuristics import HeuristicValidationError, load_heuristic, validate_heuristic

@@ -163,7 +163,6 @@ class SourceSplitReplayBuffer:
         if n_rl < half:
             return b - n_rl, n_rl
         return half, half
-        return k_h, k_rl
 
     def sample(self, batch_size: int | None = None) -> TensorDictBase:
         """A batch with ``batch_size // 2`` transitions from each buffer (D_H first)."""

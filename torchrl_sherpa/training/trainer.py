@@ -28,7 +28,7 @@ from torchrl.envs.utils import ExplorationType
 from torchrl.trainers import DefaultOptimizationStepper, Trainer
 
 from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints, load_checkpoint, save_checkpoint
-from torchrl_sherpa.envs import POLICY_OBS_KEY, make_env, task_spec
+from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.heuristics import load_heuristic, make_heuristic, validate_heuristic
 from torchrl_sherpa.metrics import auc
 from torchrl_sherpa.relay import RelayPolicy, StepwiseInjectionPolicy
