@@ -108,11 +108,12 @@ class PhaseReward(Transform):
         cond = self._conditions(nxt)  # [*B, T, K]
         init = tensordict.get(self.is_init_key, None)
         if init is None:
-            init = torch.zeros((*tensordict.shape, 1), dtype=torch.bool)
+            init = torch.zeros((*tensordict.shape, 1), dtype=torch.bool, device=cond.device)
             init[..., 0, :] = True
         init = init.reshape(*tensordict.shape).bool()
         latched = torch.zeros_like(cond[..., 0, :])
-        bonus = torch.zeros((*tensordict.shape, 1), dtype=nxt.get(self.reward_key).dtype)
+        reward = nxt.get(self.reward_key)
+        bonus = torch.zeros((*tensordict.shape, 1), dtype=reward.dtype, device=reward.device)
         for t in range(T):
             latched = torch.where(init[..., t : t + 1], torch.zeros_like(latched), latched)
             pay = cond[..., t, :] & ~latched

@@ -343,7 +343,7 @@ class StackHeuristic(Heuristic):
         ee, width, o1, o2, g1, g2 = self._parts(observation, goal)
         m1, gr1, c1 = _pick_place_rules(ee, width, o1, g1, release_tol=self.place_tol, **self.kw)
         # block 2 is carried to a point just above its goal and let go there
-        m2, gr2, c2 = _pick_place_rules(ee, width, o2, g2 + torch.tensor([0.0, 0.0, 0.005]), release_tol=self.place_tol, **self.kw)
+        m2, gr2, c2 = _pick_place_rules(ee, width, o2, g2 + g2.new_tensor([0.0, 0.0, 0.005]), release_tol=self.place_tol, **self.kw)
         on_goal1 = (o1 - g1).norm(dim=-1, keepdim=True) < self.place_tol + 0.01
         released = on_goal1 & ((o1 - ee).norm(dim=-1, keepdim=True) > 0.03)
         stage2 = released | c2["grasped"]
