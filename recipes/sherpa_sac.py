@@ -2,7 +2,8 @@
 
 Hydra reads ``recipes/config/sherpa_sac.yaml``; any field can be overridden on the command
 line (``collector.total_frames=20000 logger.backend=wandb relay.num_segments=3``). The run
-directory (``runs/<task>/<method>/<variant>/seed<seed>``) receives the logs, checkpoints and
+directory (``runs/<task>/<label>/<variant>/seed<seed>``, label = method, ``+pr`` with phase
+rewards, ``-seg<n>`` for a non-default segment count) receives the logs, checkpoints and
 ``summary.json``; its path is printed at the end.
 """
 
@@ -14,7 +15,9 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from torchrl_sherpa.training import TrainingInterrupted, train
+from torchrl_sherpa.training import TrainingInterrupted, register_resolvers, train
+
+register_resolvers()  # ${run_label:...} in the run directory, before Hydra composes
 
 
 @hydra.main(config_path="config", config_name="sherpa_sac", version_base="1.3")

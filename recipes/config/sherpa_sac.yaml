@@ -71,9 +71,9 @@ logger:
 
 hydra:
   run:
-    dir: runs/${env.task}/${method}/${heuristic.variant}/seed${seed}
+    dir: runs/${env.task}/${run_label:${method},${phase_reward},${relay.num_segments}}/${heuristic.variant}/seed${seed}
   sweep:
     dir: runs
-    subdir: ${env.task}/${method}/${heuristic.variant}/seed${seed}
+    subdir: ${env.task}/${run_label:${method},${phase_reward},${relay.num_segments}}/${heuristic.variant}/seed${seed}
   job:
     chdir: false

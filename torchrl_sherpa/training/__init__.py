@@ -17,7 +17,9 @@ from torchrl_sherpa.training.trainer import (
     SherpaRun,
     TrainingInterrupted,
     build_run,
+    register_resolvers,
     restore_run,
+    run_label,
     train,
     validate_config,
 )
@@ -30,6 +32,8 @@ __all__ = [
     "TrainingInterrupted",
     "restore_run",
     "build_run",
+    "register_resolvers",
+    "run_label",
     "episode_successes",
     "evaluate_success",
     "make_collector",

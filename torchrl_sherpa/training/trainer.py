@@ -52,6 +52,8 @@ __all__ = [
     "EvalHook",
     "SherpaRun",
     "build_run",
+    "register_resolvers",
+    "run_label",
     "train",
     "validate_config",
 ]
@@ -60,6 +62,37 @@ log = logging.getLogger(__name__)
 
 #: methods this trainer runs; each is a choice of components on the same loop
 METHODS = ("sherpa", "herpa", "heuristic")
+
+
+def run_label(method: str, phase_reward: bool = False, num_segments: int = 2) -> str:
+    """The name a run's method goes by in run directories and reports.
+
+    ``method``, plus ``+pr`` with phase rewards, plus ``-seg<n>`` for a relay with other than
+    the default two segments (SHERPA only: the other methods have no segments). The heuristic
+    never takes phase rewards (it does not learn).
+
+    Example:
+        >>> run_label("sherpa", True, 2), run_label("sherpa", False, 5), run_label("sac_her")
+        ('sherpa+pr', 'sherpa-seg5', 'sac_her')
+    """
+    label = str(method)
+    if phase_reward and method != "heuristic":
+        label += "+pr"
+    if method == "sherpa" and int(num_segments) != 2:
+        label += f"-seg{int(num_segments)}"
+    return label
+
+
+def register_resolvers() -> None:
+    """Registers ``${run_label:method,phase_reward,num_segments}`` with OmegaConf (idempotent).
+
+    The recipes call it at import, before Hydra composes the config, so ``hydra.run.dir`` and
+    the sweep subdirectory can name the method label.
+    """
+    if not OmegaConf.has_resolver("run_label"):
+        OmegaConf.register_new_resolver(
+            "run_label", lambda m, pr, n: run_label(m, str(pr).lower() == "true", int(n))
+        )
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -482,7 +515,7 @@ def _heuristic_only(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     frames = [0, int(cfg.collector.total_frames)]
     succ = [success, success]
     summary = {
-        "task": cfg.env.task, "method": "heuristic", "variant": cfg.heuristic.variant,
+        "task": cfg.env.task, "method": "heuristic", "label": "heuristic", "variant": cfg.heuristic.variant,
         "num_segments": None, "phase_reward": False, "seed": int(cfg.seed),
         "total_frames": frames[-1], "eval_curve": {"frames": frames, "success": succ},
         "max_success": 100.0 * success, "final_success": 100.0 * success,
@@ -555,6 +588,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
     summary = {
         "task": cfg.env.task,
         "method": cfg.method,
+        "label": run_label(cfg.method, bool(cfg.phase_reward), cfg.relay.num_segments),
         "variant": cfg.heuristic.variant,
         "num_segments": cfg.relay.num_segments,
         "phase_reward": bool(cfg.phase_reward),
