@@ -146,6 +146,14 @@ class SourceSplitReplayBuffer:
         self.routed_frames += n
         return batch
 
+    def buffers(self) -> dict[str, TensorDictReplayBuffer]:
+        """The replay buffers a checkpoint dumps, by name."""
+        return {"d_h": self.heuristic_buffer, "d_rl": self.actor_buffer}
+
+    def sizes(self) -> dict[str, int]:
+        """How many transitions each buffer holds."""
+        return {"d_h": len(self.heuristic_buffer), "d_rl": len(self.actor_buffer)}
+
     def split_sizes(self, batch_size: int | None = None) -> tuple[int, int]:
         """How many samples D_H and D_RL give for ``batch_size`` under the shortfall rule."""
         b = self.batch_size if batch_size is None else self._check_batch_size(batch_size)

@@ -1,6 +1,8 @@
 # SHERPA on SAC (paper §III-B). Every choice the paper leaves open is a field here; see
 # docs/choices in README.md for why each default is what it is.
-method: sherpa   # sherpa | herpa (step-wise injection) | heuristic (no learning)
+# sherpa | herpa (step-wise injection) | rlingua (decaying injection + imitation, HER)
+# | sac_her | td3_her | heuristic (no learning); see torchrl_sherpa/training/methods.py
+method: sherpa
 seed: 0
 device: cpu
 progress_bar: true
@@ -25,6 +27,27 @@ relay:
 herpa:
   prob: 0.5   # per-step probability that the heuristic acts (method=herpa)
 
+# RLingua (Chen et al., RA-L 2024): the heuristic acts with a probability that decays linearly
+# from prob_start to prob_end over the first decay_fraction of collector.total_frames; the
+# actor loss gains imitation_weight * mean ||mu(s) - a_H||^2 over heuristic, non-relabelled rows
+rlingua:
+  base: td3              # td3 (RLingua's own) | sac
+  prob_start: 1.0
+  prob_end: 0.0
+  decay_fraction: 0.5
+  imitation_weight: 1.0
+
+# Hindsight Experience Replay (rlingua, sac_her, td3_her): ratio 0.8 = k=4 future goals
+her:
+  ratio: 0.8
+  strategy: future       # future | final | episode | random
+
+td3:
+  exploration_noise: 0.1   # std of the Gaussian action noise while collecting
+  policy_noise: 0.2        # target policy smoothing
+  noise_clip: 0.5
+  policy_delay: 2          # actor (and imitation) updates every 2nd gradient step
+
 collector:
   total_frames: 50_000
   frames_per_batch: 10
@@ -42,9 +65,10 @@ optim:
   alpha_init: 1.0
   gamma: 0.95
   utd_ratio: 1.0
-  target_update: hard      # hard | soft
-  hard_update_interval: 128  # gradient steps (paper §V: "critical")
-  tau: 0.005               # soft updates only
+  # auto: hard for sherpa/herpa (paper §V: "critical"), soft for rlingua/sac_her/td3_her
+  target_update: auto      # auto | hard | soft
+  hard_update_interval: 128  # gradient steps
+  tau: 0.05                # soft updates only (the HER-known-good 0.05)
   on_nonfinite: raise      # raise | skip
 
 network:

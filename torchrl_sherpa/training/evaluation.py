@@ -67,13 +67,22 @@ def evaluate_success(
 
 @torch.no_grad()
 def fit_obs_norm(
-    norms, env: EnvBase, heuristic, episodes: int, max_steps: int, seed: int, key="observation_goal"
+    norms,
+    env: EnvBase,
+    heuristic,
+    episodes: int,
+    max_steps: int,
+    seed: int,
+    key="observation_goal",
+    heuristic_prob: float = 0.5,
 ) -> int:
     """Fits running normalisers on ``episodes`` episodes before training (they stay frozen after).
 
-    Each step, the heuristic acts with probability 1/2 and a uniformly random action otherwise
-    (:class:`~torchrl_sherpa.relay.StepwiseInjectionPolicy`), so the statistics cover both the
-    states the heuristic visits and those a fresh actor reaches. Returns the env steps used.
+    Each step, the heuristic acts with probability ``heuristic_prob`` (1/2) and a uniformly
+    random action otherwise (:class:`~torchrl_sherpa.relay.StepwiseInjectionPolicy`), so the
+    statistics cover both the states the heuristic visits and those a fresh actor reaches
+    (``heuristic_prob=0`` for the baselines that never see the heuristic). Returns the env
+    steps used.
 
     Examples:
         >>> from torchrl_sherpa.envs import make_env
@@ -91,7 +100,7 @@ def fit_obs_norm(
         return 0
     n = env.batch_size.numel() if env.batch_size else 1
     random_actor = _AsModule(RandomPolicy(env.full_action_spec), heuristic.in_keys)
-    mix = StepwiseInjectionPolicy(random_actor, heuristic, 0.5, generator=torch.Generator().manual_seed(seed + 7))
+    mix = StepwiseInjectionPolicy(random_actor, heuristic, float(heuristic_prob), generator=torch.Generator().manual_seed(seed + 7))
     frames = 0
     data = []
     for _ in range(max(1, math.ceil(episodes / n))):

@@ -11,8 +11,16 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import HardUpdate, SACLoss, SoftUpdate
+from tensordict.nn import TensorDictSequential
+from torchrl.modules import (
+    MLP,
+    AdditiveGaussianModule,
+    ProbabilisticActor,
+    TanhModule,
+    TanhNormal,
+    ValueOperator,
+)
+from torchrl.objectives import HardUpdate, LossModule, SACLoss, SoftUpdate, TD3Loss
 from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_sherpa.envs import POLICY_OBS_KEY
@@ -22,6 +30,9 @@ __all__ = [
     "make_sac_actor",
     "make_qvalue",
     "make_sac_loss",
+    "make_td3_actor",
+    "make_td3_exploration",
+    "make_td3_loss",
     "make_optimizer",
     "make_target_updater",
     "make_collector",
@@ -154,27 +165,106 @@ def make_sac_loss(
     return loss
 
 
-def make_optimizer(
-    loss: SACLoss, lr: float = 1e-3, alpha_lr: float | None = None, weight_decay: float = 0.0
-) -> torch.optim.Optimizer:
-    """One Adam with a parameter group each for actor, critics and α.
+def make_td3_actor(
+    env: EnvBase,
+    hidden: Sequence[int] = (256, 256, 256),
+    activation: str = "relu",
+    obs_key=POLICY_OBS_KEY,
+    device: str | torch.device = "cpu",
+    obs_norm: bool = False,
+) -> TensorDictSequential:
+    """TD3's deterministic actor: an MLP over ``obs_key`` squashed into the action bounds.
 
-    One optimizer on the summed loss is exact for SAC in TorchRL: the actor loss reads detached
-    critic parameters and the α loss a detached log-probability, so each term only moves its
-    own parameters.
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> env = make_env("FetchReach-v4")
+        >>> actor = make_td3_actor(env, hidden=(32,))
+        >>> bool(actor(env.reset())["action"].abs().max() <= 1)
+        True
+    """
+    action_spec = env.full_action_spec_unbatched["action"]
+    obs_dim = env.observation_spec_unbatched[obs_key].shape[-1]
+    layers = [RunningNorm(obs_dim).to(device)] if obs_norm else []
+    net = nn.Sequential(
+        *layers,
+        MLP(
+            in_features=obs_dim,
+            out_features=action_spec.shape[-1],
+            num_cells=list(hidden),
+            activation_class=_activation(activation),
+            device=device,
+        ),
+    )
+    module = TensorDictModule(net, in_keys=[obs_key], out_keys=["param"])
+    squash = TanhModule(in_keys=["param"], out_keys=["action"], spec=action_spec.to(device))
+    return TensorDictSequential(module, squash)
+
+
+def make_td3_exploration(actor: TensorDictSequential, env: EnvBase, sigma: float = 0.1) -> TensorDictSequential:
+    """The collection policy of TD3: ``actor`` plus constant Gaussian action noise (σ in action
+    units, clipped to the bounds). Under deterministic exploration the noise is off."""
+    spec = env.full_action_spec_unbatched["action"]
+    noise = AdditiveGaussianModule(
+        spec=spec, sigma_init=float(sigma), sigma_end=float(sigma), annealing_num_steps=1,
+        device=next(actor.parameters()).device,
+    )
+    return TensorDictSequential(actor, noise)
+
+
+def make_td3_loss(
+    actor: TensorDictSequential,
+    qvalue: ValueOperator,
+    env: EnvBase,
+    gamma: float = 0.98,
+    policy_noise: float = 0.2,
+    noise_clip: float = 0.5,
+) -> TD3Loss:
+    """:class:`~torchrl.objectives.TD3Loss`: twin Q, target actor and critics, target smoothing.
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> env = make_env("FetchReach-v4")
+        >>> loss = make_td3_loss(make_td3_actor(env, (32,)), make_qvalue(env, (32,)), env)
+        >>> loss.num_qvalue_nets
+        2
+    """
+    loss = TD3Loss(
+        actor_network=actor,
+        qvalue_network=qvalue,
+        action_spec=env.full_action_spec_unbatched["action"],
+        num_qvalue_nets=2,
+        policy_noise=float(policy_noise),
+        noise_clip=float(noise_clip),
+        loss_function="l2",
+        delay_actor=True,
+        delay_qvalue=True,
+    )
+    loss.make_value_estimator(gamma=gamma)
+    return loss
+
+
+def make_optimizer(
+    loss: LossModule, lr: float = 1e-3, alpha_lr: float | None = None, weight_decay: float = 0.0
+) -> torch.optim.Optimizer:
+    """One Adam with a parameter group each for actor, critics and (SAC only) α.
+
+    One optimizer on the summed loss is exact for SAC and TD3 in TorchRL: the actor loss reads
+    detached critic parameters, the critic loss target (detached) parameters, and the α loss a
+    detached log-probability, so each term only moves its own parameters.
     """
     actor_params = list(loss.actor_network_params.flatten_keys().values())
     critic_params = list(loss.qvalue_network_params.flatten_keys().values())
     groups = [
         {"params": actor_params, "lr": lr, "weight_decay": weight_decay},
         {"params": critic_params, "lr": lr, "weight_decay": weight_decay},
-        {"params": [loss.log_alpha], "lr": alpha_lr if alpha_lr is not None else lr},
     ]
+    if isinstance(getattr(loss, "log_alpha", None), torch.Tensor):
+        groups.append({"params": [loss.log_alpha], "lr": alpha_lr if alpha_lr is not None else lr})
     return torch.optim.Adam(groups)
 
 
 def make_target_updater(
-    loss: SACLoss, kind: str = "hard", hard_interval: int = 128, tau: float = 0.005
+    loss: LossModule, kind: str = "hard", hard_interval: int = 128, tau: float = 0.005
 ) -> TargetNetUpdater:
     """Target-network updater stepped once per gradient step.
 

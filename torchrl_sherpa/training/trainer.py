@@ -31,19 +31,20 @@ from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints, load_ch
 from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.heuristics import load_heuristic, make_heuristic, validate_heuristic
 from torchrl_sherpa.metrics import auc
-from torchrl_sherpa.relay import RelayPolicy, StepwiseInjectionPolicy
 from torchrl_sherpa.rewards import PhaseReward
-from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
 from torchrl_sherpa.training.evaluation import evaluate_success, fit_obs_norm
 from torchrl_sherpa.training.factories import (
     make_collector,
     make_logger,
     make_optimizer,
-    make_qvalue,
-    make_sac_actor,
-    make_sac_loss,
     make_target_updater,
     running_norms,
+)
+from torchrl_sherpa.training.methods import (
+    LEARNING_METHODS,
+    build_method,
+    default_target_update,
+    validate_method_config,
 )
 
 __all__ = [
@@ -61,7 +62,8 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: methods this trainer runs; each is a choice of components on the same loop
-METHODS = ("sherpa", "herpa", "heuristic")
+#: (:mod:`torchrl_sherpa.training.methods`); ``heuristic`` learns nothing
+METHODS = (*LEARNING_METHODS, "heuristic")
 
 
 def run_label(method: str, phase_reward: bool = False, num_segments: int = 2) -> str:
@@ -105,19 +107,29 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
     Before the backward pass each loss term is checked; a NaN/inf raises
     :class:`NonFiniteLossError` naming the term and the update count (``on_nonfinite="raise"``),
     or the batch is skipped and counted in :attr:`skipped` (``on_nonfinite="skip"``).
+    ``delayed_terms`` (``{"loss_actor": 2}`` for TD3) keeps a term out of the gradient except
+    on every k-th update; it is still computed and logged.
     """
 
-    def __init__(self, on_nonfinite: str = "raise") -> None:
+    def __init__(self, on_nonfinite: str = "raise", delayed_terms: dict[str, int] | None = None) -> None:
         super().__init__()
         if on_nonfinite not in ("raise", "skip"):
             raise ValueError(f"on_nonfinite must be 'raise' or 'skip', got {on_nonfinite!r}.")
         self.on_nonfinite = on_nonfinite
+        self.delayed_terms = {k: int(v) for k, v in (delayed_terms or {}).items()}
+        if any(v < 1 for v in self.delayed_terms.values()):
+            raise ValueError(f"update periods must be >= 1, got {self.delayed_terms}.")
         self.skipped = 0
         self.updates = 0
 
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
         losses = trainer.compute_loss(sub_batch)
-        terms = {k: v for k, v in losses.items() if k.startswith("loss")}
+        # a delayed term (TD3's actor) enters the gradient on every k-th update only
+        terms = {
+            k: v
+            for k, v in losses.items()
+            if k.startswith("loss") and self.updates % self.delayed_terms.get(k, 1) == 0
+        }
         total = sum(terms.values())
         if not bool(torch.isfinite(total)):
             bad = [k for k, v in terms.items() if not bool(torch.isfinite(v).all())]
@@ -226,7 +238,7 @@ class SherpaRun:
     loss: Any
     optimizer: torch.optim.Optimizer
     target_updater: Any
-    replay: SourceSplitReplayBuffer
+    replay: Any  # SourceSplitReplayBuffer (sherpa, herpa) or HERReplay
     collector: Any
     logger: Any
     trainer: Trainer
@@ -242,6 +254,8 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"Unknown method {cfg.method!r}. Methods: {', '.join(METHODS)}.")
     if not cfg.heuristic.get("source"):
         make_heuristic(cfg.env.task, cfg.heuristic.variant)  # ValueError naming tasks / variants
+    if cfg.optim.target_update not in ("auto", "hard", "soft"):
+        raise ValueError(f"optim.target_update={cfg.optim.target_update!r}: use auto, hard or soft.")
     spec = task_spec(cfg.env.task)
     n = cfg.relay.num_segments
     if not isinstance(n, int) or n < 1 or n > spec.max_episode_steps:
@@ -249,7 +263,8 @@ def validate_config(cfg: DictConfig) -> None:
             f"relay.num_segments={n!r} is impossible for {cfg.env.task}: it must be an integer in "
             f"[1, {spec.max_episode_steps}] (episodes have {spec.max_episode_steps} steps)."
         )
-    SourceSplitReplayBuffer._check_batch_size(cfg.replay_buffer.batch_size)
+    if cfg.method != "heuristic":
+        validate_method_config(cfg)
     if cfg.collector.frames_per_batch % cfg.env.num_envs:
         raise ValueError(
             f"collector.frames_per_batch={cfg.collector.frames_per_batch} is not divisible by "
@@ -306,36 +321,29 @@ def build_run(
     )
     eval_env = make_env(cfg.env.task, num_envs=cfg.eval.num_envs, seed=seed + 10_000, device="cpu")
 
-    hidden = tuple(cfg.network.hidden)
-    obs_norm = bool(cfg.network.obs_norm)
-    actor = make_sac_actor(env, hidden, cfg.network.activation, device=device, obs_norm=obs_norm)
-    qvalue = make_qvalue(env, hidden, cfg.network.activation, device=device, obs_norm=obs_norm)
     generator = torch.Generator().manual_seed(seed)
-    if cfg.method == "herpa":
-        # HERPA: the same buffers and loss, step-wise injection instead of segments
-        policy = StepwiseInjectionPolicy(actor, heuristic, prob=cfg.herpa.prob, generator=generator)
-    else:
-        policy = RelayPolicy(
-            actor, heuristic, num_segments=cfg.relay.num_segments, max_episode_steps=max_steps,
-            generator=generator,
-        )
-    norm_frames = 0
-    if obs_norm and start_frames == 0:
-        # frozen statistics from a few episodes of mixed random and heuristic steps, fitted
-        # before the loss copies the networks; these frames are reported as "norm_frames"
-        norm_frames = fit_obs_norm(
-            running_norms(actor, qvalue), env, heuristic, cfg.network.obs_norm_episodes,
-            max_steps, seed,
-        )
-    loss = make_sac_loss(actor, qvalue, gamma=cfg.optim.gamma, alpha_init=cfg.optim.alpha_init)
-    optimizer = make_optimizer(loss, lr=cfg.optim.lr, alpha_lr=cfg.optim.alpha_lr)
-    target_updater = make_target_updater(
-        loss, cfg.optim.target_update, cfg.optim.hard_update_interval, cfg.optim.tau
-    )
     rb_gen = torch.Generator().manual_seed(seed + 1)
-    d_h, d_rl = make_source_buffers(cfg.replay_buffer.size, generator=rb_gen)
-    replay = SourceSplitReplayBuffer(
-        d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts
+
+    def fit_norms(modules, heuristic_prob: float) -> int:
+        # frozen statistics from a few episodes of random (and, for the methods that use it,
+        # heuristic) steps, fitted before the loss copies the networks; a resumed run takes
+        # them from its checkpoint. These frames are reported as "norm_frames".
+        if not cfg.network.obs_norm or start_frames:
+            return 0
+        return fit_obs_norm(
+            running_norms(*modules), env, heuristic, cfg.network.obs_norm_episodes, max_steps,
+            seed, heuristic_prob=heuristic_prob,
+        )
+
+    # the method's components: policy, buffers, loss (torchrl_sherpa.training.methods)
+    parts = build_method(cfg, env, heuristic, device, generator, rb_gen, fit_norms=fit_norms)
+    actor, policy, loss, replay = parts.actor, parts.policy, parts.loss, parts.replay
+    norm_frames = parts.norm_frames
+    optimizer = make_optimizer(parts.base_loss, lr=cfg.optim.lr, alpha_lr=cfg.optim.alpha_lr)
+    kind = cfg.optim.target_update
+    target_updater = make_target_updater(
+        parts.base_loss, default_target_update(cfg.method) if kind == "auto" else kind,
+        cfg.optim.hard_update_interval, cfg.optim.tau,
     )
     if start_frames:
         env.set_seed(seed + int(start_frames))
@@ -351,7 +359,7 @@ def build_run(
         config=OmegaConf.to_container(cfg, resolve=True),
         wandb_id=wandb_id,
     )
-    stepper = GuardedOptimizationStepper(cfg.optim.on_nonfinite)
+    stepper = GuardedOptimizationStepper(cfg.optim.on_nonfinite, parts.delayed_terms)
     optim_steps = max(1, int(round(cfg.collector.frames_per_batch * cfg.optim.utd_ratio)))
     trainer = Trainer(
         collector=collector,
@@ -369,6 +377,9 @@ def build_run(
         save_trainer_file=None,
     )
     trainer.collected_frames = int(start_frames)
+    if parts.schedule is not None:
+        # the injection schedule advances with the frames collected (saved with the policy)
+        trainer.register_op("batch_process", _ScheduleStep(policy))
     replay.register(trainer)
     # once per gradient step (the Trainer's TargetNetUpdaterHook would step once per batch)
     trainer.register_op("post_optim", target_updater.step)
@@ -378,8 +389,20 @@ def build_run(
         cfg=cfg, run_dir=run_dir, env=env, eval_env=eval_env, actor=actor, heuristic=heuristic,
         policy=policy, loss=loss, optimizer=optimizer, target_updater=target_updater,
         replay=replay, collector=collector, logger=logger, trainer=trainer, eval_hook=eval_hook,
-        stepper=stepper, extras={"norm_frames": norm_frames},
+        stepper=stepper, extras={"norm_frames": norm_frames, "parts": parts},
     )
+
+
+class _ScheduleStep:
+    """``batch_process`` hook: advances a step-wise injection schedule by the batch's frames."""
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+
+    def __call__(self, batch: TensorDictBase) -> None:
+        mask = batch.get(("collector", "mask"), None)
+        self.policy.step(int(mask.sum()) if mask is not None else batch.numel())
+        return None
 
 
 def _wandb_id(logger) -> str | None:
@@ -407,7 +430,7 @@ def _state(run: SherpaRun) -> dict[str, Any]:
 
 
 def _buffers(run: SherpaRun) -> dict[str, Any]:
-    return {"d_h": run.replay.heuristic_buffer, "d_rl": run.replay.actor_buffer}
+    return run.replay.buffers()
 
 
 def restore_run(run: SherpaRun, checkpoint: str | os.PathLike) -> dict[str, Any]:
@@ -603,7 +626,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
         "resumed_from": None if ckpt_path is None else str(ckpt_path),
         "updates": run.stepper.updates,
         "skipped_updates": run.stepper.skipped,
-        "buffer_sizes": {"d_h": len(run.replay.heuristic_buffer), "d_rl": len(run.replay.actor_buffer)},
+        "buffer_sizes": run.replay.sizes(),
         "wall_time_s": wall,
         "eval_time_s": run.eval_hook.seconds,
         "checkpoint_time_s": ckpt.seconds,

@@ -1,0 +1,115 @@
+"""Loss modules around TorchRL's: RLingua's imitation-regularised actor loss."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import LossModule
+
+from torchrl_sherpa.relay import HEURISTIC
+
+__all__ = ["ImitationRegularizedLoss"]
+
+
+class ImitationRegularizedLoss(LossModule):
+    """Adds RLingua's imitation term to an actor-critic loss (SAC or TD3), without touching it.
+
+    ``loss_imitation = weight · mean_{i ∈ H} ‖μ_θ(s_i) − a_i‖²`` over the rows ``H`` of the
+    batch whose action came from the heuristic (``relay_source == HEURISTIC``) and whose goal
+    was not replaced by HER (``"her_relabelled"`` false, when present: the heuristic chose
+    ``a_i`` for the stored goal, not for a hindsight one). ``μ_θ`` is the actor's deterministic
+    action (the tanh-Gaussian's mode for SAC, the deterministic actor for TD3); the squared
+    error is summed over action dimensions. With no such row in the batch the term is zero
+    and contributes no gradient. All other outputs are the wrapped loss's, unchanged.
+
+    The weight is fixed (``rlingua.imitation_weight``): RLingua regularises TD3's actor loss
+    towards the controller (Chen et al., RA-L 2024); its paper's coefficient is not public, so
+    ours is a documented default, not theirs.
+
+    Args:
+        loss: the wrapped :class:`~torchrl.objectives.LossModule` (its ``actor_network`` is
+            the module whose parameters the optimiser updates).
+        actor: the actor module (same parameters as ``loss.actor_network``).
+        weight: the imitation coefficient.
+
+    Keyword Args:
+        source_key, relabelled_key, action_key: tensordict keys.
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_sac_loss
+        >>> env = make_env("FetchReach-v4")
+        >>> actor, q = make_sac_actor(env, (32,)), make_qvalue(env, (32,))
+        >>> loss = ImitationRegularizedLoss(make_sac_loss(actor, q), actor, weight=1.0)
+        >>> td = env.rollout(8)
+        >>> td["relay_source"] = torch.ones(8, 1, dtype=torch.int64)
+        >>> out = loss(td)
+        >>> sorted(k for k in out.keys() if k.startswith("loss"))
+        ['loss_actor', 'loss_alpha', 'loss_imitation', 'loss_qvalue']
+    """
+
+    def __init__(
+        self,
+        loss: LossModule,
+        actor: TensorDictModuleBase,
+        weight: float = 1.0,
+        *,
+        source_key="relay_source",
+        relabelled_key="her_relabelled",
+        action_key="action",
+    ) -> None:
+        super().__init__()
+        if not float(weight) >= 0.0:
+            raise ValueError(f"imitation weight must be >= 0, got {weight!r}.")
+        self.loss = loss
+        # the actor is already a submodule of ``loss``; keep a plain reference, not a second copy
+        self.__dict__["_actor"] = actor
+        self.weight = float(weight)
+        self.source_key = source_key
+        self.relabelled_key = relabelled_key
+        self.action_key = action_key
+
+    def __getattr__(self, name: str):
+        # the optimiser and target updaters read the wrapped loss's parameters and buffers
+        try:
+            return super().__getattr__(name)
+        except AttributeError:
+            return getattr(super().__getattr__("loss"), name)
+
+    def imitation_mask(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Rows that imitate: heuristic actions with their own goal. Bool ``[B]``."""
+        source = tensordict.get(self.source_key, None)
+        if source is None:
+            raise KeyError(
+                f"The batch has no {self.source_key!r}: RLingua needs each transition's source "
+                "(collect with a StepwiseInjectionPolicy)."
+            )
+        mask = (source.reshape(source.shape[0], -1)[:, 0] == HEURISTIC)
+        relabelled = tensordict.get(self.relabelled_key, None)
+        if relabelled is not None:
+            mask = mask & ~relabelled.reshape(relabelled.shape[0], -1)[:, 0].bool()
+        return mask
+
+    def imitation_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """The weighted term and the fraction of rows it used."""
+        mask = self.imitation_mask(tensordict)
+        frac = mask.float().mean()
+        if not bool(mask.any()):
+            return torch.zeros((), device=frac.device), frac
+        rows = tensordict[mask]
+        target = rows.get(self.action_key).detach()
+        td = rows.select(*self._actor.in_keys, strict=False)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            mu = self._actor(td).get(self.action_key)
+        err = (mu - target).pow(2).sum(-1).mean()
+        return self.weight * err, frac
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        out = self.loss(tensordict)
+        term, frac = self.imitation_loss(tensordict)
+        out = out.clone(False) if isinstance(out, TensorDict) else out
+        out.set("loss_imitation", term)
+        out.set("imitation_fraction", frac.detach())
+        return out
