@@ -1,6 +1,7 @@
 """Cost of one heuristic call on 1,024 states, as a fraction of one env step (target < 5%).
 
-Both are timed side by side in this process:  python benchmarks/heuristic_cost.py
+All are timed side by side in this process, eager and fused (``Heuristic.compile_core``):
+    python benchmarks/heuristic_cost.py
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ def per_call(fn, n: int) -> float:
 
 def main() -> None:
     torch.set_num_threads(1)
-    print("| task | env step (ms) | heuristic on 1024 states (ms) | ratio |")
-    print("|---|---|---|---|")
+    print("| task | env step (ms) | heuristic on 1024 states, eager (ms) | ratio | compiled (ms) | ratio |")
+    print("|---|---|---|---|---|---|")
     for task in sorted(HEURISTICS):
         env = make_env(task, seed=0)
         td = env.reset()
@@ -39,7 +40,15 @@ def main() -> None:
         h = make_heuristic(task)
         big = batch.select(*h.in_keys)[torch.arange(1024) % batch.shape[0]]
         h_s = per_call(lambda: h(big.copy()), 200)
-        print(f"| {task} | {1e3 * env_s:.3f} | {1e3 * h_s:.3f} | {100 * h_s / env_s:.1f}% |", flush=True)
+        hc = make_heuristic(task).compile_core(dynamic=False)
+        hc(big.copy())  # compile outside the timing
+        c_s = per_call(lambda: hc(big.copy()), 200)
+        env_s = (env_s + per_call(step, 200)) / 2  # env timed before and after the heuristics
+        print(
+            f"| {task} | {1e3 * env_s:.3f} | {1e3 * h_s:.3f} | {100 * h_s / env_s:.1f}% "
+            f"| {1e3 * c_s:.3f} | {100 * c_s / env_s:.1f}% |",
+            flush=True,
+        )
         env.close()
 
 

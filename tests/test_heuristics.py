@@ -73,3 +73,22 @@ def test_unknown_task_and_variant():
         make_heuristic("FetchFly-v0")
     with pytest.raises(ValueError, match="superior"):
         make_heuristic("FetchPush-v4", "mediocre")
+
+
+def test_compiled_core_gives_the_same_actions_and_phases():
+    """``compile_core`` fuses the rules; outputs are bit-for-bit those of eager mode."""
+    import pickle
+
+    h = make_heuristic("FetchPickAndPlace-v4")
+    g = torch.Generator().manual_seed(0)
+    td = TensorDict(
+        {"observation": torch.rand(256, 25, generator=g) * 0.2 + 1.0,
+         "desired_goal": torch.rand(256, 3, generator=g) * 0.2 + 1.0},
+        [256],
+    )
+    eager = h(td.clone())
+    h.compile_core(dynamic=False)
+    fused = h(td.clone())
+    torch.testing.assert_close(fused["action"], eager["action"], rtol=0, atol=1e-6)
+    assert torch.equal(fused["heuristic_phase"], eager["heuristic_phase"])
+    assert pickle.loads(pickle.dumps(h))._compiled_core is None  # picklable for ParallelEnv

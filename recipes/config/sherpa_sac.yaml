@@ -17,6 +17,7 @@ env:
 heuristic:
   variant: superior        # superior | inferior (paper §IV-C-3)
   source: null             # or path/to/file.py:ClassName, module:ClassName (user code, checked first)
+  compile: false           # fuse the heuristic's tensor ops with torch.compile (large batches)
 
 # SHERPA+PR: add the heuristic's phase rewards (eq. 9-11) to the training reward
 phase_reward: false

@@ -89,6 +89,29 @@ class Heuristic(TensorDictModuleBase):
         self.phase_key = phase_key
         self.in_keys = [observation_key, goal_key]
         self.out_keys = [action_key, phase_key]
+        self._compiled_core = None
+
+    def compile_core(self, **compile_kwargs) -> Heuristic:
+        """Fuses the tensor part of :meth:`forward` (conditions, rules, clamp) with
+        :func:`torch.compile`; returns ``self``.
+
+        The rules are dozens of small element-wise ops, so eager PyTorch spends most of a call
+        in per-op overhead; one fused kernel is several times cheaper on large batches
+        (``benchmarks/heuristic_cost.py``). The first call per input shape compiles (seconds;
+        needs a C++ compiler on CPU). Outputs are unchanged.
+        """
+        self._compiled_core = torch.compile(self._core, **compile_kwargs)
+        return self
+
+    def __getstate__(self):  # a compiled function does not pickle (ParallelEnv workers)
+        state = super().__getstate__() if hasattr(super(), "__getstate__") else self.__dict__.copy()
+        state = dict(state)
+        state["_compiled_core"] = None
+        return state
+
+    def _core(self, obs: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        cond = self.conditions(obs, goal)
+        return self.act(obs, goal, cond).clamp(-1.0, 1.0), self.phase_index(cond)
 
     @property
     def num_conditions(self) -> int:
@@ -115,8 +138,8 @@ class Heuristic(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get(self.observation_key)
         goal = tensordict.get(self.goal_key)
-        cond = self.conditions(obs, goal)
-        action = self.act(obs, goal, cond).clamp(-1.0, 1.0)
+        core = getattr(self, "_compiled_core", None) or self._core
+        action, phase = core(obs, goal)
         tensordict.set(self.action_key, action)
-        tensordict.set(self.phase_key, self.phase_index(cond))
+        tensordict.set(self.phase_key, phase)
         return tensordict

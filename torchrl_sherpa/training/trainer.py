@@ -279,13 +279,21 @@ def make_task_heuristic(cfg: DictConfig):
     checked on real states of the task by :func:`~torchrl_sherpa.heuristics.validate_heuristic`)."""
     source = cfg.heuristic.get("source")
     if not source:
-        return make_heuristic(cfg.env.task, cfg.heuristic.variant)
-    heuristic = load_heuristic(source)
-    probe = make_env(cfg.env.task, seed=int(cfg.seed))
-    try:
-        validate_heuristic(heuristic, probe)
-    finally:
-        probe.close()
+        heuristic = make_heuristic(cfg.env.task, cfg.heuristic.variant)
+    else:
+        heuristic = load_heuristic(source)
+        probe = make_env(cfg.env.task, seed=int(cfg.seed))
+        try:
+            validate_heuristic(heuristic, probe)
+        finally:
+            probe.close()
+    if cfg.heuristic.get("compile", False):
+        if not hasattr(heuristic, "compile_core"):
+            raise ValueError(
+                "heuristic.compile=true needs a torchrl_sherpa.heuristics.Heuristic subclass "
+                f"(got {type(heuristic).__name__})."
+            )
+        heuristic.compile_core()
     return heuristic
 
 

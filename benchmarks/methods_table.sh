@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Issue 5's Table-I-style comparison: FetchReach-v4, FetchPush-v4, PandaPush-v3 x every method x
+# seeds, at reduced budgets (CPU), as Hydra multiruns of recipes/sherpa_sac.py. Finished runs
+# (summary.json present) return at once, so re-running continues a stopped sweep.
+#   bash benchmarks/methods_table.sh [OUT_DIR] [SEEDS]      e.g. bash benchmarks/methods_table.sh runs/table 0,1
+# Budgets: FetchReach 5,000 env steps (eval every 500), the push tasks 8,000 (eval every 1,000);
+# 20 eval episodes per point. Then the table: python benchmarks/methods_table.py OUT_DIR
+set -euo pipefail
+OUT=${1:-runs/table}
+SEEDS=${2:-0,1}
+METHODS=sherpa,herpa,rlingua,sac_her,td3_her,heuristic
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
+run() {  # task frames eval_every
+  python recipes/sherpa_sac.py --multirun "seed=$SEEDS" "method=$METHODS" "env.task=$1" \
+    "collector.total_frames=$2" "eval.every_frames=$3" progress_bar=false logger.backend=csv \
+    "hydra.sweep.dir=$OUT"
+}
+run FetchReach-v4 5000 500
+run FetchPush-v4 8000 1000
+run PandaPush-v3 8000 1000
+python benchmarks/methods_table.py "$OUT"
