@@ -66,6 +66,10 @@ TASKS: dict[str, TaskSpec] = {
         TaskSpec("PandaPush-v3", "panda", 50),
         TaskSpec("PandaPickAndPlace-v3", "panda", 50),
         TaskSpec("PandaStack-v3", "panda", 100, long_horizon=True),
+        # ours (torchrl_sherpa/envs/long_horizon.py, docs/tasks.md), on gymnasium-robotics' Fetch
+        TaskSpec("FetchStack-v0", "fetch", 100, long_horizon=True),
+        TaskSpec("FetchClean-v0", "fetch", 150, long_horizon=True),
+        TaskSpec("FetchBoxPlace-v0", "fetch", 100, long_horizon=True),
     )
 }
 
@@ -117,6 +121,9 @@ def _register_suites(suite: str) -> None:
         import gymnasium_robotics
 
         gym.register_envs(gymnasium_robotics)
+        from torchrl_sherpa.envs.registration import register_long_horizon_envs
+
+        register_long_horizon_envs()
     elif suite == "panda":
         import panda_gym  # noqa: F401  (registers Panda*-v3 on import)
 
