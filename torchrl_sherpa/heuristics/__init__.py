@@ -8,6 +8,7 @@ Examples:
 """
 
 from torchrl_sherpa.heuristics.base import Heuristic, exclusive, move_towards
+from torchrl_sherpa.heuristics.long_horizon import FetchBoxPlaceHeuristic, FetchCleanHeuristic, FetchStackHeuristic
 from torchrl_sherpa.heuristics.loading import HeuristicValidationError, load_heuristic, validate_heuristic
 from torchrl_sherpa.heuristics.registry import HEURISTICS, VARIANTS, make_heuristic
 from torchrl_sherpa.heuristics.strategies import (
@@ -21,6 +22,9 @@ from torchrl_sherpa.heuristics.strategies import (
 __all__ = [
     "HEURISTICS",
     "VARIANTS",
+    "FetchBoxPlaceHeuristic",
+    "FetchCleanHeuristic",
+    "FetchStackHeuristic",
     "Heuristic",
     "HeuristicValidationError",
     "PickAndPlaceHeuristic",

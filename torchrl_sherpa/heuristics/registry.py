@@ -5,6 +5,11 @@ from __future__ import annotations
 from typing import Callable
 
 from torchrl_sherpa.heuristics.base import Heuristic
+from torchrl_sherpa.heuristics.long_horizon import (
+    FetchBoxPlaceHeuristic,
+    FetchCleanHeuristic,
+    FetchStackHeuristic,
+)
 from torchrl_sherpa.heuristics.strategies import (
     PickAndPlaceHeuristic,
     PushHeuristic,
@@ -61,6 +66,20 @@ HEURISTICS: dict[str, dict[str, Callable[[], Heuristic]]] = {
         "superior": lambda: StackHeuristic(max_speed=0.5),
         # lower move velocity
         "inferior": lambda: StackHeuristic(max_speed=0.15),
+    },
+    # ours (docs/tasks.md); the inferior variants lower the move velocity so the episode's time
+    # runs out (caps chosen on 30-episode probes: success falls steeply with the cap)
+    "FetchStack-v0": {
+        "superior": lambda: FetchStackHeuristic(),
+        "inferior": lambda: FetchStackHeuristic(max_speed=0.32),
+    },
+    "FetchClean-v0": {
+        "superior": lambda: FetchCleanHeuristic(),
+        "inferior": lambda: FetchCleanHeuristic(max_speed=0.55),
+    },
+    "FetchBoxPlace-v0": {
+        "superior": lambda: FetchBoxPlaceHeuristic(),
+        "inferior": lambda: FetchBoxPlaceHeuristic(max_speed=0.45),
     },
 }
 
