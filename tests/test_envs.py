@@ -10,6 +10,7 @@ OBS_DIMS = {
     "FetchReach-v4": (10, 3), "FetchPush-v4": (25, 3), "FetchPickAndPlace-v4": (25, 3),
     "FetchSlide-v4": (25, 3), "PandaReach-v3": (6, 3), "PandaPush-v3": (18, 3),
     "PandaPickAndPlace-v3": (19, 3), "PandaStack-v3": (31, 6),
+    "FetchStack-v0": (40, 6), "FetchClean-v0": (55, 9), "FetchBoxPlace-v0": (43, 3),
 }
 
 
