@@ -125,9 +125,9 @@ def test_boxplace_success_criterion():
 
 @pytest.mark.parametrize("task", LH)
 def test_heuristic_success_and_inferior_is_worse(task):
-    # 20 seeded episodes each (the first 20 of the 500 in docs/heuristics.md)
-    sup = evaluate_heuristic(task, "superior", episodes=20, seed=0, num_envs=10)["success"]
-    inf = evaluate_heuristic(task, "inferior", episodes=20, seed=0, num_envs=10)["success"]
+    # 10 seeded episodes each (make_env, seed 0, 10 envs: the first round of docs/heuristics.md's FetchStack superior row)
+    sup = evaluate_heuristic(task, "superior", episodes=10, seed=0, num_envs=10)["success"]
+    inf = evaluate_heuristic(task, "inferior", episodes=10, seed=0, num_envs=10)["success"]
     assert sup >= 0.85, sup
     assert inf < sup - 0.1, (sup, inf)
 

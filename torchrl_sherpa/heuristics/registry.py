@@ -68,7 +68,7 @@ HEURISTICS: dict[str, dict[str, Callable[[], Heuristic]]] = {
         "inferior": lambda: StackHeuristic(max_speed=0.15),
     },
     # ours (docs/tasks.md); the inferior variants lower the move velocity so the episode's time
-    # runs out (caps chosen on 30-episode probes: success falls steeply with the cap)
+    # runs out (caps chosen on 20-30-episode probes: success falls steeply with the cap)
     "FetchStack-v0": {
         "superior": lambda: FetchStackHeuristic(),
         "inferior": lambda: FetchStackHeuristic(max_speed=0.32),
