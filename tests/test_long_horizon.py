@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 import torchrl_sherpa  # noqa: F401  (registers the ids)
-from torchrl_sherpa import PhaseReward
+from torchrl_sherpa.rewards import PhaseReward
 from torchrl_sherpa.envs import TASKS, make_env, task_spec
 from torchrl_sherpa.heuristics import make_heuristic
 from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
@@ -102,8 +102,8 @@ def test_stack_success_criterion():
     ok = g + [0.03, 0.03, 0.0, -0.03, 0.03, 0.01]           # each block 4.3 / 4.4 cm off
     a_off = g + [0.05, 0.02, 0.0, 0.0, 0.0, 0.0]             # A 5.4 cm off
     b_off = g + [0.0, 0.0, 0.0, 0.0, 0.0, -0.051]            # B 5.1 cm off (fell beside A)
-    swapped = np.concatenate([g[3:], g[:3]])                 # B under A: both 5 cm off
-    assert _success("FetchStack-v0", [ok, a_off, b_off, swapped], [g] * 4) == [True, False, False, False]
+    beside = np.concatenate([g[:3], g[:3] + [0.06, 0.0, 0.0]])  # B on the table beside A
+    assert _success("FetchStack-v0", [ok, a_off, b_off, beside], [g] * 4) == [True, False, False, False]
 
 
 def test_clean_success_criterion():
