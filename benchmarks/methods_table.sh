@@ -3,7 +3,7 @@
 # seeds, at reduced budgets (CPU), as Hydra multiruns of recipes/sherpa_sac.py. Finished runs
 # (summary.json present) return at once, so re-running continues a stopped sweep.
 #   bash benchmarks/methods_table.sh [OUT_DIR] [SEEDS]      e.g. bash benchmarks/methods_table.sh runs/table 0,1
-# Budgets: FetchReach 5,000 env steps (eval every 500), the push tasks 8,000 (eval every 1,000);
+# Budgets: 5,000 env steps each (eval every 500 on FetchReach, every 1,000 on the push tasks);
 # 20 eval episodes per point. Then the table: python benchmarks/methods_table.py OUT_DIR
 set -euo pipefail
 OUT=${1:-runs/table}
@@ -16,6 +16,6 @@ run() {  # task frames eval_every
     "hydra.sweep.dir=$OUT"
 }
 run FetchReach-v4 5000 500
-run FetchPush-v4 8000 1000
-run PandaPush-v3 8000 1000
+run FetchPush-v4 5000 1000
+run PandaPush-v3 5000 1000
 python benchmarks/methods_table.py "$OUT"
