@@ -1,0 +1,54 @@
+"""Tables and learning curves from runs: ``python recipes/report.py runs/ --out report/``.
+
+Writes ``report/report.md`` (Table I / Table II-style markdown, Max and AUC as mean ± std over
+seeds, Norm), ``curves_<task>.png`` (Fig. 3), ``segments_<task>.png`` (Fig. 4, where
+``sherpa-seg<n>`` runs exist), ``heuristics_<task>.png`` (Fig. 5, where runs with both heuristic
+variants exist) and ``results.json``. ``--wandb`` also logs the tables (``wandb.Table``) and
+figures to a W&B run (offline without an API key, or with ``WANDB_MODE=offline``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from torchrl_sherpa.report import write_report
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", help="runs directory (searched recursively for summary.json)")
+    p.add_argument("--out", default="report", help="output directory (default: report/)")
+    p.add_argument("--variant", default="superior", help="heuristic variant of Table I/II, Fig. 3/4")
+    p.add_argument("--wandb", action="store_true", help="also log tables and figures to W&B")
+    p.add_argument("--project", default="torchrl_sherpa", help="W&B project")
+    p.add_argument("--name", default=None, help="W&B run name (default: report)")
+    args = p.parse_args(argv)
+    run = None
+    if args.wandb:
+        import wandb
+
+        from torchrl_sherpa.training.factories import _wandb_has_key
+
+        mode = os.environ.get("WANDB_MODE") or ("online" if _wandb_has_key() else "offline")
+        if mode == "offline" and not os.environ.get("WANDB_MODE"):
+            print("W&B: no API key found; logging offline (upload later with `wandb sync`).", file=sys.stderr)
+        os.makedirs(args.out, exist_ok=True)
+        run = wandb.init(project=args.project, name=args.name or "report", job_type="report",
+                         dir=args.out, mode=mode)
+    try:
+        result = write_report(args.runs, args.out, variant=args.variant, wandb_run=run)
+    except FileNotFoundError as err:
+        print(f"report: {err}", file=sys.stderr)
+        return 2
+    finally:
+        if run is not None:
+            run.finish()
+    print(f"report: {result['runs']} runs -> {os.path.join(args.out, 'report.md')} "
+          f"({len(result['tables'])} tables, {len(result['figures'])} figures)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,98 @@
+"""Report: tables and figures from summaries (synthetic, exact) and from a tiny real sweep."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from torchrl_sherpa.report import collect, load_summaries, table_i, table_ii, write_report
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _summary(task, label, seed, curve, variant="superior", heuristic=80.0):
+    from torchrl_sherpa.metrics import auc
+
+    frames = [0, 50, 100]
+    return {"task": task, "label": label, "method": label.split("+")[0].split("-")[0], "variant": variant,
+            "seed": seed, "eval_curve": {"frames": frames, "success": curve},
+            "max_success": 100 * max(curve), "auc": auc(frames, curve), "heuristic_success": heuristic}
+
+
+def _write(root: Path, s: dict) -> None:
+    d = root / s["task"] / s["label"] / s["variant"] / f"seed{s['seed']}"
+    d.mkdir(parents=True)
+    (d / "summary.json").write_text(json.dumps(s))
+
+
+@pytest.fixture
+def synthetic(tmp_path):
+    runs = tmp_path / "runs"
+    for s in [
+        _summary("FetchPush-v4", "sherpa", 0, [0.0, 1.0, 1.0]),    # Max 100, AUC 75
+        _summary("FetchPush-v4", "sherpa", 1, [0.0, 0.5, 0.5]),    # Max 50, AUC 37.5
+        _summary("FetchPush-v4", "herpa", 0, [0.0, 0.0, 1.0]),     # Max 100, AUC 25
+        _summary("PandaStack-v3", "sherpa", 0, [0.0, 0.2, 0.4]),   # AUC 20
+        _summary("PandaStack-v3", "herpa", 0, [0.0, 0.4, 0.8]),    # AUC 40
+        _summary("FetchPush-v4", "sherpa-seg5", 0, [0.0, 0.2, 0.2]),
+        _summary("FetchPush-v4", "sherpa", 0, [0.0, 0.1, 0.1], variant="inferior", heuristic=40.0),
+    ]:
+        _write(runs, s)
+    return runs
+
+
+def test_table_i_numbers(synthetic):
+    header, rows = table_i(collect(load_summaries(synthetic)))
+    assert header == ["method", "FetchPush-v4 Max", "FetchPush-v4 AUC", "PandaStack-v3 Max", "PandaStack-v3 AUC", "Norm"]
+    by = {r[0]: r for r in rows}
+    assert set(by) == {"herpa", "sherpa", "heuristic"}  # the -seg5 ablation and inferior runs stay out
+    std = np.std([75.0, 37.5], ddof=1)
+    assert by["sherpa"][1:5] == ["75.0 ± 35.4", f"56.25 ± {std:.2f}", "40.0", "20.00"]
+    # Norm: FetchPush best AUC 56.25 (sherpa), PandaStack best 40 (herpa)
+    assert by["sherpa"][5] == f"{(1 + 20 / 40) / 2:.3f}" and by["herpa"][5] == f"{(25 / 56.25 + 1) / 2:.3f}"
+    assert by["heuristic"][1] == "80.0 ± 0.0"  # measured by the learning runs (no heuristic runs here)
+
+
+def test_table_ii_splits_short_and_long_horizon(synthetic):
+    header, rows = table_ii(collect(load_summaries(synthetic)))
+    assert header == ["task", "herpa Max", "herpa AUC", "sherpa Max", "sherpa AUC"]
+    assert [r[0] for r in rows] == ["*short-horizon*", "FetchPush-v4", "*long-horizon*", "PandaStack-v3"]
+
+
+def test_synthetic_report_has_every_figure(synthetic, tmp_path):
+    result = write_report(synthetic, tmp_path / "report")
+    names = sorted(p.name for p in result["figures"])
+    assert names == ["curves_FetchPush-v4.png", "curves_PandaStack-v3.png", "heuristics_FetchPush-v4.png",
+                     "segments_FetchPush-v4.png"]
+    assert set(result["tables"]) == {"table_i", "table_ii", "segments", "heuristic_variants"}
+    with pytest.raises(FileNotFoundError, match="No summary.json"):
+        write_report(tmp_path / "empty", tmp_path / "r2")
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def test_report_from_a_tiny_real_sweep_with_wandb(tiny_sweep, tmp_path):
+    out = tmp_path / "report"
+    env = dict(os.environ, WANDB_MODE="offline", OMP_NUM_THREADS="1")
+    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "report.py"), str(tiny_sweep), "--out", str(out),
+                           "--wandb"], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    md = (out / "report.md").read_text()
+    assert "| sherpa |" in md and "| sherpa-seg3 |" not in md.split("## Number of segments")[0]
+    assert "| heuristic | 100.0 ± 0.0 | – |" in md  # FetchReach heuristic, two seeds
+    for png in ("curves_FetchReach-v4.png", "segments_FetchReach-v4.png", "heuristics_FetchReach-v4.png"):
+        w, h = _png_size(out / png)
+        assert (w, h) == (600, 400)
+    results = json.loads((out / "results.json").read_text())
+    cells = {(c["label"], c["variant"]): c["seeds"] for c in results["cells"]}
+    assert cells[("sherpa", "superior")] == [0, 1] and cells[("sherpa", "inferior")] == [0]
+    runs = list((out / "wandb").glob("offline-run-*"))
+    assert runs and list(runs[0].glob("*.wandb"))  # tables and images went to the (offline) W&B run

@@ -1,0 +1,175 @@
+"""Sweeps: method labels, the multirun command, and real sweeps (joblib; Ray on a local head)."""
+
+import json
+import os
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from sweeps import GRID_A, GRID_B, ROOT, SWEEP, joblib_sweep, run_sweep
+from torchrl_sherpa.sweep import (
+    SweepError,
+    method_label_yaml,
+    parse_method_label,
+    parse_sweep_args,
+    sweep_command,
+)
+from torchrl_sherpa.training import run_label
+
+
+@pytest.mark.parametrize(
+    "label,method,pr,n",
+    [("sherpa", "sherpa", False, 2), ("sherpa+pr", "sherpa", True, 2), ("sherpa-seg5", "sherpa", False, 5),
+     ("sherpa+pr-seg10", "sherpa", True, 10), ("herpa+pr", "herpa", True, 2), ("heuristic", "heuristic", False, 2)],
+)
+def test_method_labels_round_trip_to_run_labels(label, method, pr, n):
+    p = parse_method_label(label)
+    assert p == {"method": method, "phase_reward": pr, "num_segments": n}
+    assert run_label(method, pr, n) == label  # the run directory has the name the user typed
+
+
+@pytest.mark.parametrize(
+    "label,match",
+    [("ppo", "Unknown method label"), ("sherpa-seg2", "write 'sherpa'"), ("herpa-seg3", "write 'herpa'"),
+     ("heuristic+pr", "write 'heuristic'"), ("sherpa-pr", "Unknown method label")],
+)
+def test_bad_method_labels_name_the_fix(label, match):
+    with pytest.raises(SweepError, match=match):
+        parse_method_label(label)
+
+
+def test_label_config_sets_the_three_fields():
+    text = method_label_yaml("sherpa+pr-seg3")
+    assert text.startswith("# @package _global_")
+    assert "method: sherpa\nphase_reward: true\nrelay:\n  num_segments: 3\n" in text
+
+
+def test_command_is_one_multirun_with_every_other_override(tmp_path):
+    cmd = sweep_command(
+        ["tasks=[FetchPush-v4,PandaPush-v3]", "methods=[sherpa,sherpa+pr]", "seeds=[0,1,2]",
+         "variants=[superior,inferior]", "collector.total_frames=20000", "hydra/launcher=joblib",
+         f"hydra.sweep.dir={tmp_path}"],
+        "recipes/sherpa_sac.py", python="python",
+    )
+    assert cmd[:3] == ["python", "recipes/sherpa_sac.py", "--multirun"]
+    for arg in ("env.task=FetchPush-v4,PandaPush-v3", "+method_label=sherpa,sherpa+pr", "seed=0,1,2",
+                "heuristic.variant=superior,inferior", "resume=auto", "collector.total_frames=20000",
+                "hydra/launcher=joblib", f"hydra.sweep.dir={tmp_path}",
+                f"hydra.searchpath=[file://{tmp_path}/.method_labels]"):
+        assert arg in cmd
+    assert (tmp_path / ".method_labels" / "method_label" / "sherpa+pr.yaml").is_file()
+
+
+def test_grid_fields_cannot_be_overridden_directly():
+    for arg in ("seed=3", "method=herpa", "phase_reward=true", "relay.num_segments=5", "env.task=FetchPush-v4"):
+        with pytest.raises(SweepError, match=r"would override the grid"):
+            parse_sweep_args(["tasks=[FetchReach-v4]", "methods=[sherpa]", arg])
+    with pytest.raises(SweepError, match="needs methods"):
+        parse_sweep_args(["tasks=[FetchReach-v4]"])
+    grid, rest = parse_sweep_args(["tasks=FetchReach-v4", "methods=[sherpa]", "eval.episodes=5"])
+    assert grid == {"tasks": ["FetchReach-v4"], "methods": ["sherpa"], "seeds": ["0"]} and rest == ["eval.episodes=5"]
+
+
+def test_cli_refuses_a_bad_label_before_launching(tmp_path):
+    out = subprocess.run(
+        [sys.executable, str(SWEEP), "tasks=[FetchReach-v4]", "methods=[sherpa-seg2]", f"hydra.sweep.dir={tmp_path}"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert out.returncode == 2 and "write 'sherpa'" in out.stderr
+    assert not (tmp_path / "FetchReach-v4").exists()
+
+
+def _summaries(root: Path) -> dict[str, dict]:
+    return {str(p.parent.relative_to(root)): json.loads(p.read_text()) for p in root.rglob("summary.json")}
+
+
+def _mtimes(root: Path) -> dict[str, int]:
+    return {str(p.parent.relative_to(root)): p.stat().st_mtime_ns for p in root.rglob("summary.json")}
+
+
+def test_sweep_runs_every_grid_point_in_its_own_directory(tiny_sweep):
+    got = _summaries(tiny_sweep)
+    want = {f"FetchReach-v4/{label}/superior/seed{s}" for label in ("heuristic", "sherpa", "sherpa-seg3") for s in (0, 1)}
+    want |= {"FetchReach-v4/heuristic/inferior/seed0", "FetchReach-v4/sherpa/inferior/seed0"}
+    assert set(got) == want
+    for rel, s in got.items():
+        task, label, variant, seed = rel.split("/")
+        assert (s["task"], s["label"], s["variant"], f"seed{s['seed']}") == (task, label, variant, seed)
+        if label != "heuristic":
+            assert s["updates"] > 0 and s["total_frames"] == 200  # the pass-through overrides reached the run
+    assert got["FetchReach-v4/sherpa-seg3/superior/seed0"]["num_segments"] == 3
+
+
+def test_rerun_of_a_killed_sweep_skips_finished_runs_and_resumes_the_rest(tiny_sweep):
+    # what a sweep killed during a run's second half leaves: a checkpoint at frame 100, no summary
+    run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed1"
+    (run / "summary.json").unlink()
+    shutil.rmtree(run / "checkpoints" / "ckpt_000000000200")
+    before = _mtimes(tiny_sweep)
+    proc = joblib_sweep(tiny_sweep, GRID_A)
+    after = _mtimes(tiny_sweep)
+    assert {k: v for k, v in after.items() if k in before} == before  # finished runs were not rerun
+    assert (proc.stdout + proc.stderr).count("this run is complete") == 5
+    s = json.loads((run / "summary.json").read_text())
+    assert s["resumed_from"].endswith("ckpt_000000000100") and s["total_frames"] == 200
+    assert s["eval_curve"]["frames"][0] == 0 and s["eval_curve"]["frames"][-1] == 200
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_ray_launcher_on_a_local_head(tmp_path):
+    pytest.importorskip("ray")
+    pytest.importorskip("hydra_plugins.hydra_ray_launcher")
+    ray_bin = Path(sys.executable).with_name("ray")
+    tmp = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))  # short: Ray's socket paths are length-limited
+    token = tmp / "token"
+    token.write_text(secrets.token_hex(32))
+    env = dict(os.environ, RAY_AUTH_TOKEN_PATH=str(token), RAY_USAGE_STATS_ENABLED="0", OMP_NUM_THREADS="1",
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    port = _free_port()
+    head = subprocess.Popen(
+        [str(ray_bin), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
+         "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={tmp}", "--block"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True,
+    )
+    old = dict(os.environ)
+    try:
+        os.environ.update(RAY_AUTH_TOKEN_PATH=str(token), RAY_USAGE_STATS_ENABLED="0")
+        deadline = time.time() + 120
+        while not list(tmp.glob("session_latest")) and time.time() < deadline:
+            assert head.poll() is None, head.stdout.read()
+            time.sleep(1)
+        out = tmp_path / "runs"
+        proc = run_sweep(out, "tasks=[FetchReach-v4]", "methods=[heuristic]", "seeds=[0,1]",
+                         "hydra/launcher=ray", f"hydra.launcher.ray.init.address=127.0.0.1:{port}",
+                         "eval.episodes=2", "eval.num_envs=1", "progress_bar=false")
+        assert "Ray Launcher is launching 2 jobs" in proc.stdout + proc.stderr
+        got = _summaries(out)
+        assert set(got) == {"FetchReach-v4/heuristic/superior/seed0", "FetchReach-v4/heuristic/superior/seed1"}
+        assert all(s["max_success"] == 100.0 for s in got.values())
+    finally:
+        os.environ.clear()
+        os.environ.update(old)
+        os.killpg(head.pid, signal.SIGTERM)  # the head and everything it started, by its group id
+        try:
+            head.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            pass
+        try:
+            os.killpg(head.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        head.wait(timeout=15)
+        shutil.rmtree(tmp, ignore_errors=True)

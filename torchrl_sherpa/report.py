@@ -1,0 +1,371 @@
+"""Tables and figures of the paper from a directory of runs (each with its ``summary.json``).
+
+* **Table I** style: one row per method label, per task Max and AUC (eq. 12) as mean ± std over
+  seeds, and Norm (:func:`~torchrl_sherpa.metrics.norm_scores` of the mean AUCs); a last row gives
+  the heuristic's success.
+* **Table II** style: one row per task, HERPA / SHERPA / HERPA+PR / SHERPA+PR columns (those
+  present), short- and long-horizon tasks apart.
+* **Fig. 3** style learning curves per task (mean ± std over seeds, one line per method, the
+  heuristic as a horizontal line), **Fig. 4** (segment counts: ``sherpa-seg<n>`` and ``sherpa``)
+  and **Fig. 5** (superior vs inferior heuristic) where those runs exist.
+
+Everything is read from ``summary.json`` files: ``task``, ``label``, ``variant``, ``seed``,
+``eval_curve``, ``max_success``, ``auc``, ``heuristic_success``.
+
+Examples:
+    >>> fmt(83.8, 2.5, 1), fmt(43.8, None, 2)
+    ('83.8 ± 2.5', '43.80')
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import re
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from torchrl_sherpa.metrics import norm_scores
+
+__all__ = ["Cell", "collect", "fmt", "load_summaries", "table_i", "table_ii", "write_report"]
+
+log = logging.getLogger(__name__)
+
+#: method order of the tables (others follow alphabetically)
+ORDER = ("sac_her", "td3_her", "rlingua", "herpa", "herpa+pr", "sherpa", "sherpa+pr")
+ABLATION = ("herpa", "sherpa", "herpa+pr", "sherpa+pr")  # Table II columns
+_SEG = re.compile(r"^(?P<base>.+)-seg(?P<n>[0-9]+)$")
+
+
+def load_summaries(root: str | os.PathLike) -> list[dict]:
+    """Every ``summary.json`` under ``root`` (unreadable ones are skipped with a warning)."""
+    out = []
+    for path in sorted(Path(root).rglob("summary.json")):
+        try:
+            s = json.loads(path.read_text())
+            s.setdefault("label", s["method"])
+            s["_path"] = str(path.parent)
+            out.append(s)
+        except (OSError, ValueError, KeyError) as err:
+            log.warning("skipping %s: %s", path, err)
+    return out
+
+
+@dataclass
+class Cell:
+    """The seeds of one (task, label, variant)."""
+
+    task: str
+    label: str
+    variant: str
+    runs: list = field(default_factory=list)
+
+    @property
+    def seeds(self) -> list[int]:
+        return [int(r["seed"]) for r in self.runs]
+
+    def stat(self, key: str) -> tuple[float, float | None]:
+        """Mean and sample std (``None`` for one seed) of a per-seed scalar."""
+        vals = np.array([float(r[key]) for r in self.runs if r.get(key) is not None], dtype=float)
+        if vals.size == 0:
+            return float("nan"), None
+        return float(vals.mean()), (float(vals.std(ddof=1)) if vals.size > 1 else None)
+
+    def curve(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mean and std (over seeds) of the success curve in %, on the union of eval frames.
+
+        Each seed's curve is linearly interpolated (held constant past its ends), as in eq. 12.
+        """
+        curves = [(np.asarray(r["eval_curve"]["frames"], float), 100 * np.asarray(r["eval_curve"]["success"], float))
+                  for r in self.runs]
+        grid = np.unique(np.concatenate([f for f, _ in curves]))
+        ys = np.stack([np.interp(grid, f, y) for f, y in curves])
+        return grid, ys.mean(0), ys.std(0, ddof=1) if len(ys) > 1 else np.zeros_like(grid)
+
+
+def collect(summaries: Iterable[dict]) -> dict[tuple[str, str, str], Cell]:
+    """Groups summaries by ``(task, label, variant)``; a seed present twice keeps the newest file."""
+    cells: dict[tuple[str, str, str], Cell] = {}
+    for s in summaries:
+        key = (s["task"], s["label"], s["variant"])
+        cell = cells.setdefault(key, Cell(*key))
+        cell.runs = [r for r in cell.runs if int(r["seed"]) != int(s["seed"])] + [s]
+    for cell in cells.values():
+        cell.runs.sort(key=lambda r: int(r["seed"]))
+    return cells
+
+
+def fmt(mean: float, std: float | None, digits: int) -> str:
+    """``mean ± std`` (just ``mean`` for one seed, ``–`` for no value)."""
+    if mean is None or (isinstance(mean, float) and math.isnan(mean)):
+        return "–"
+    return f"{mean:.{digits}f}" + ("" if std is None else f" ± {std:.{digits}f}")
+
+
+def _sort_labels(labels: Iterable[str]) -> list[str]:
+    labels = set(labels)
+    known = [m for m in ORDER if m in labels]
+    return known + sorted(labels - set(known))
+
+
+def _tasks(cells) -> list[str]:
+    return sorted({k[0] for k in cells})
+
+
+def heuristic_success(cells, task: str, variant: str) -> tuple[float, float | None]:
+    """The heuristic's success on ``task``: its own runs if any, else what the learning runs measured."""
+    own = cells.get((task, "heuristic", variant))
+    if own is not None:
+        return own.stat("max_success")
+    vals = [r["heuristic_success"] for (t, lab, v), c in cells.items() if t == task and v == variant
+            for r in c.runs if r.get("heuristic_success") is not None]
+    if not vals:
+        return float("nan"), None
+    return float(np.mean(vals)), (float(np.std(vals, ddof=1)) if len(vals) > 1 else None)
+
+
+def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def table_i(cells, variant: str = "superior") -> tuple[list[str], list[list[str]]]:
+    """Table I: methods × tasks (Max, AUC), Norm, and a heuristic row. Segment ablations are left out."""
+    tasks = _tasks(cells)
+    labels = _sort_labels(lab for (t, lab, v) in cells if v == variant and lab != "heuristic" and not _SEG.match(lab))
+    aucs = {lab: {t: cells[(t, lab, variant)].stat("auc")[0] for t in tasks if (t, lab, variant) in cells}
+            for lab in labels}
+    norms = norm_scores(aucs) if aucs else {}
+    header = ["method"] + [f"{t} {m}" for t in tasks for m in ("Max", "AUC")] + ["Norm"]
+    rows = []
+    for lab in labels:
+        row = [lab]
+        for t in tasks:
+            c = cells.get((t, lab, variant))
+            row += [fmt(*c.stat("max_success"), 1), fmt(*c.stat("auc"), 2)] if c else ["–", "–"]
+        rows.append(row + [f"{norms[lab]:.3f}"])
+    h = ["heuristic"]
+    for t in tasks:
+        h += [fmt(*heuristic_success(cells, t, variant), 1), "–"]
+    rows.append(h + ["–"])
+    return header, rows
+
+
+def _long_horizon(task: str) -> bool:
+    from torchrl_sherpa.envs import TASKS
+
+    spec = TASKS.get(task)
+    return bool(spec and spec.long_horizon)
+
+
+def table_ii(cells, variant: str = "superior") -> tuple[list[str], list[list[str]]] | None:
+    """Table II: tasks × (HERPA, SHERPA, HERPA+PR, SHERPA+PR present) Max and AUC; ``None`` if none."""
+    labels = [lab for lab in ABLATION if any(k[1] == lab and k[2] == variant for k in cells)]
+    if not labels:
+        return None
+    header = ["task"] + [f"{lab} {m}" for lab in labels for m in ("Max", "AUC")]
+    rows = []
+    for group, long in (("*short-horizon*", False), ("*long-horizon*", True)):
+        tasks = [t for t in _tasks(cells) if _long_horizon(t) == long]
+        if not tasks:
+            continue
+        rows.append([group] + [""] * (len(header) - 1))
+        for t in tasks:
+            row = [t]
+            for lab in labels:
+                c = cells.get((t, lab, variant))
+                row += [fmt(*c.stat("max_success"), 1), fmt(*c.stat("auc"), 2)] if c else ["–", "–"]
+            rows.append(row)
+    return header, rows
+
+
+def _plot_cells(ax, cells_and_names, colors=None) -> None:
+    for i, (cell, name) in enumerate(cells_and_names):
+        x, m, s = cell.curve()
+        line, = ax.plot(x, m, label=f"{name} (n={len(cell.runs)})", color=None if colors is None else colors[i])
+        ax.fill_between(x, m - s, m + s, alpha=0.2, color=line.get_color())
+
+
+def _figure(title: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+    ax.set_title(title)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("eval success (%)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    return fig, ax
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.axes[0].legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_curves(cells, task: str, variant: str, path: Path) -> Path | None:
+    """Fig. 3: one line per method (mean ± std over seeds), the heuristic as a horizontal line."""
+    labels = _sort_labels(lab for (t, lab, v) in cells if t == task and v == variant
+                          and lab != "heuristic" and not _SEG.match(lab))
+    if not labels:
+        return None
+    fig, ax = _figure(f"{task} ({variant} heuristic)")
+    _plot_cells(ax, [(cells[(task, lab, variant)], lab) for lab in labels])
+    h, _ = heuristic_success(cells, task, variant)
+    if not math.isnan(h):
+        ax.axhline(h, color="k", ls="--", lw=1, label=f"heuristic ({h:.1f}%)")
+    return _save(fig, path)
+
+
+def _segments(label: str) -> tuple[str, int]:
+    m = _SEG.match(label)
+    return (m["base"], int(m["n"])) if m else (label, 2)
+
+
+def plot_segments(cells, task: str, variant: str, path: Path) -> Path | None:
+    """Fig. 4: SHERPA with n segments (``sherpa-seg<n>``, ``sherpa`` is n = 2); ``None`` without ablation runs."""
+    runs = {}
+    for (t, lab, v), c in cells.items():
+        base, n = _segments(lab)
+        if t == task and v == variant and base == "sherpa":
+            runs[n] = c
+    if len(runs) < 2:
+        return None
+    fig, ax = _figure(f"{task}: number of segments")
+    _plot_cells(ax, [(runs[n], f"n = {n}") for n in sorted(runs)])
+    return _save(fig, path)
+
+
+def plot_heuristics(cells, task: str, path: Path, label: str = "sherpa") -> Path | None:
+    """Fig. 5: ``label`` trained with each heuristic variant, and each heuristic's success."""
+    variants = sorted(v for (t, lab, v) in cells if t == task and lab == label)
+    if len(variants) < 2:
+        return None
+    fig, ax = _figure(f"{task}: heuristic quality")
+    _plot_cells(ax, [(cells[(task, label, v)], f"{label}, {v}") for v in variants])
+    for i, v in enumerate(variants):
+        h, _ = heuristic_success(cells, task, v)
+        if not math.isnan(h):
+            ax.axhline(h, color=f"C{i}", ls="--", lw=1, label=f"heuristic {v} ({h:.1f}%)")
+    return _save(fig, path)
+
+
+def _variant_table(cells, label: str = "sherpa"):
+    tasks = [t for t in _tasks(cells) if len({v for (tt, lab, v) in cells if tt == t and lab == label}) > 1]
+    if not tasks:
+        return None
+    variants = sorted({v for (t, lab, v) in cells if lab == label and t in tasks})
+    header = ["task"] + [f"{label} {v} {m}" for v in variants for m in ("Max", "AUC")] + [f"heuristic {v}" for v in variants]
+    rows = []
+    for t in tasks:
+        row = [t]
+        for v in variants:
+            c = cells.get((t, label, v))
+            row += [fmt(*c.stat("max_success"), 1), fmt(*c.stat("auc"), 2)] if c else ["–", "–"]
+        rows.append(row + [fmt(*heuristic_success(cells, t, v), 1) for v in variants])
+    return header, rows
+
+
+def _segment_table(cells, variant: str):
+    rows, ns = [], set()
+    per_task = defaultdict(dict)
+    for (t, lab, v), c in cells.items():
+        base, n = _segments(lab)
+        if v == variant and base == "sherpa":
+            per_task[t][n] = c
+    per_task = {t: d for t, d in per_task.items() if len(d) > 1}
+    if not per_task:
+        return None
+    ns = sorted({n for d in per_task.values() for n in d})
+    header = ["task"] + [f"n={n} {m}" for n in ns for m in ("Max", "AUC")]
+    for t in sorted(per_task):
+        row = [t]
+        for n in ns:
+            c = per_task[t].get(n)
+            row += [fmt(*c.stat("max_success"), 1), fmt(*c.stat("auc"), 2)] if c else ["–", "–"]
+        rows.append(row)
+    return header, rows
+
+
+def write_report(
+    root: str | os.PathLike, out: str | os.PathLike, variant: str = "superior", wandb_run=None
+) -> dict:
+    """Writes ``report.md`` (tables, figure links), PNG figures and ``results.json`` into ``out``.
+
+    Args:
+        root: a runs directory (searched recursively for ``summary.json``).
+        out: output directory (created).
+        variant: heuristic variant of Table I / II and Fig. 3 / 4 (Fig. 5 compares all).
+        wandb_run: a ``wandb`` run; when given, each table is logged as a ``wandb.Table`` and
+            each figure as a ``wandb.Image``.
+
+    Returns:
+        ``{"tables": {name: (header, rows)}, "figures": [paths], "runs": n}``.
+
+    Raises:
+        FileNotFoundError: no ``summary.json`` under ``root``.
+    """
+    summaries = load_summaries(root)
+    if not summaries:
+        raise FileNotFoundError(f"No summary.json under {root}: run a sweep first (recipes/sweep.py).")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cells = collect(summaries)
+    tables = {"table_i": table_i(cells, variant)}
+    for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
+                    ("heuristic_variants", _variant_table(cells))):
+        if t is not None:
+            tables[name] = t
+    figures: list[Path] = []
+    for task in _tasks(cells):
+        safe = task.replace("/", "_")
+        for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"),
+                    plot_segments(cells, task, variant, out / f"segments_{safe}.png"),
+                    plot_heuristics(cells, task, out / f"heuristics_{safe}.png")):
+            if fig is not None:
+                figures.append(fig)
+    titles = {
+        "table_i": f"Table I: Max (%) and AUC (%, eq. 12), mean ± std over seeds ({variant} heuristic); "
+                   "Norm = mean over tasks of AUC / best AUC",
+        "table_ii": f"Table II: ablation of segments and phase rewards ({variant} heuristic)",
+        "segments": f"Number of segments (Fig. 4; {variant} heuristic)",
+        "heuristic_variants": "Heuristic quality (Fig. 5)",
+    }
+    seeds = [len(c.runs) for c in cells.values()]
+    md = [f"# Results from `{root}`\n",
+          f"{len(summaries)} runs; {min(seeds)}–{max(seeds)} seeds per (task, method, variant).\n"]
+    for name, (header, rows) in tables.items():
+        md += [f"## {titles[name]}\n", _markdown(header, rows)]
+    if figures:
+        md.append("## Figures\n")
+        md += [f"![{f.stem}]({f.name})\n" for f in figures]
+    (out / "report.md").write_text("\n".join(md))
+    results = {
+        "runs": len(summaries),
+        "cells": [{"task": c.task, "label": c.label, "variant": c.variant, "seeds": c.seeds,
+                   "max_success": c.stat("max_success"), "auc": c.stat("auc")} for c in cells.values()],
+        "tables": {k: {"header": h, "rows": r} for k, (h, r) in tables.items()},
+    }
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    if wandb_run is not None:
+        import wandb
+
+        wandb_run.log({f"report/{name}": wandb.Table(columns=list(h), data=[list(r) for r in rows])
+                       for name, (h, rows) in tables.items()})
+        wandb_run.log({f"report/{f.stem}": wandb.Image(str(f)) for f in figures})
+    return {"tables": tables, "figures": figures, "runs": len(summaries)}
