@@ -58,6 +58,7 @@ eval:
   episodes: 20
   num_envs: 5
   heuristic_baseline: true   # also evaluate the heuristic alone once, for the summary
+  video_every: 0             # an eval episode as GIF in videos/ (and to W&B) every N evaluations; 0 = off
 
 checkpoint:
   every_frames: 10_000

@@ -172,6 +172,7 @@ class EvalHook:
         self.next_eval = 0
         self.trainer: Trainer | None = None
         self.seconds = 0.0
+        self.callbacks: list = []  # callback(frames, success) after each evaluation (VideoHook)
 
     def evaluate(self, frames: int) -> float:
         t0 = time.perf_counter()
@@ -185,6 +186,8 @@ class EvalHook:
             # the Trainer has no public setter for its bar text; this is the entry _log fills
             trainer._pbar_str["eval_success"] = success
         log.info("frames %d: eval success %.3f", frames, success)
+        for callback in self.callbacks:
+            callback(int(frames), success)
         return success
 
     def __call__(self, batch: TensorDictBase | None) -> None:
@@ -374,6 +377,10 @@ def build_run(
     trainer.register_op("post_optim", target_updater.step)
     eval_hook = EvalHook(eval_env, actor, cfg.eval.every_frames, cfg.eval.episodes, max_steps, logger)
     eval_hook.register(trainer)
+    if cfg.eval.get("video_every", 0):
+        from torchrl_sherpa.video import VideoHook
+
+        VideoHook(cfg.env.task, actor, cfg.eval.video_every, run_dir / "videos", logger).attach(eval_hook)
     return SherpaRun(
         cfg=cfg, run_dir=run_dir, env=env, eval_env=eval_env, actor=actor, heuristic=heuristic,
         policy=policy, loss=loss, optimizer=optimizer, target_updater=target_updater,
