@@ -39,6 +39,8 @@ def synthetic(tmp_path):
         _summary("PandaStack-v3", "sherpa", 0, [0.0, 0.2, 0.4]),   # AUC 20
         _summary("PandaStack-v3", "herpa", 0, [0.0, 0.4, 0.8]),    # AUC 40
         _summary("FetchPush-v4", "sherpa-seg5", 0, [0.0, 0.2, 0.2]),
+        _summary("FetchPush-v4", "sherpa+pr", 0, [0.0, 0.6, 0.6]),
+        _summary("FetchPush-v4", "sherpa+pr-seg3", 0, [0.0, 0.3, 0.3]),
         _summary("FetchPush-v4", "sherpa", 0, [0.0, 0.1, 0.1], variant="inferior", heuristic=40.0),
     ]:
         _write(runs, s)
@@ -49,17 +51,18 @@ def test_table_i_numbers(synthetic):
     header, rows = table_i(collect(load_summaries(synthetic)))
     assert header == ["method", "FetchPush-v4 Max", "FetchPush-v4 AUC", "PandaStack-v3 Max", "PandaStack-v3 AUC", "Norm"]
     by = {r[0]: r for r in rows}
-    assert set(by) == {"herpa", "sherpa", "heuristic"}  # the -seg5 ablation and inferior runs stay out
+    assert set(by) == {"herpa", "sherpa", "sherpa+pr", "heuristic"}  # -seg<n> ablations and inferior runs stay out
     std = np.std([75.0, 37.5], ddof=1)
     assert by["sherpa"][1:5] == ["75.0 ± 35.4", f"56.25 ± {std:.2f}", "40.0", "20.00"]
-    # Norm: FetchPush best AUC 56.25 (sherpa), PandaStack best 40 (herpa)
+    # Norm: FetchPush best AUC 56.25 (sherpa), PandaStack best 40 (herpa); sherpa+pr has no PandaStack run (0)
     assert by["sherpa"][5] == f"{(1 + 20 / 40) / 2:.3f}" and by["herpa"][5] == f"{(25 / 56.25 + 1) / 2:.3f}"
+    assert by["sherpa+pr"][1:5] == ["60.0", "45.00", "–", "–"] and by["sherpa+pr"][5] == f"{45 / 56.25 / 2:.3f}"
     assert by["heuristic"][1] == "80.0 ± 0.0"  # measured by the learning runs (no heuristic runs here)
 
 
 def test_table_ii_splits_short_and_long_horizon(synthetic):
     header, rows = table_ii(collect(load_summaries(synthetic)))
-    assert header == ["task", "herpa Max", "herpa AUC", "sherpa Max", "sherpa AUC"]
+    assert header == ["task", "herpa Max", "herpa AUC", "sherpa Max", "sherpa AUC", "sherpa+pr Max", "sherpa+pr AUC"]
     assert [r[0] for r in rows] == ["*short-horizon*", "FetchPush-v4", "*long-horizon*", "PandaStack-v3"]
 
 
@@ -67,8 +70,12 @@ def test_synthetic_report_has_every_figure(synthetic, tmp_path):
     result = write_report(synthetic, tmp_path / "report")
     names = sorted(p.name for p in result["figures"])
     assert names == ["curves_FetchPush-v4.png", "curves_PandaStack-v3.png", "heuristics_FetchPush-v4.png",
-                     "segments_FetchPush-v4.png"]
+                     "segments_FetchPush-v4.png", "segments_FetchPush-v4_sherpa+pr.png"]
     assert set(result["tables"]) == {"table_i", "table_ii", "segments", "heuristic_variants"}
+    header, rows = result["tables"]["segments"]
+    assert header == ["task", "method", "n=2 Max", "n=2 AUC", "n=3 Max", "n=3 AUC", "n=5 Max", "n=5 AUC"]
+    assert rows == [["FetchPush-v4", "sherpa", "75.0 ± 35.4", "56.25 ± 26.52", "–", "–", "20.0", "15.00"],
+                    ["FetchPush-v4", "sherpa+pr", "60.0", "45.00", "30.0", "22.50", "–", "–"]]
     with pytest.raises(FileNotFoundError, match="No summary.json"):
         write_report(tmp_path / "empty", tmp_path / "r2")
 
@@ -94,5 +101,7 @@ def test_report_from_a_tiny_real_sweep_with_wandb(tiny_sweep, tmp_path):
     results = json.loads((out / "results.json").read_text())
     cells = {(c["label"], c["variant"]): c["seeds"] for c in results["cells"]}
     assert cells[("sherpa", "superior")] == [0, 1] and cells[("sherpa", "inferior")] == [0]
-    runs = list((out / "wandb").glob("offline-run-*"))
-    assert runs and list(runs[0].glob("*.wandb"))  # tables and images went to the (offline) W&B run
+    (run,) = (out / "wandb").glob("offline-run-*")  # tables and images went to the (offline) W&B run
+    assert len(list(run.glob("files/media/images/report/*.png"))) == 3
+    tables = {p.name.split("_0_")[0] for p in run.glob("files/media/table/report/*.table.json")}
+    assert tables == {"table_i", "table_ii", "segments", "heuristic_variants"}

@@ -123,6 +123,16 @@ def test_rerun_of_a_killed_sweep_skips_finished_runs_and_resumes_the_rest(tiny_s
     assert s["eval_curve"]["frames"][0] == 0 and s["eval_curve"]["frames"][-1] == 200
 
 
+def test_submitit_local_launcher_composes_in_the_worker(tmp_path):
+    # submitit (SLURM, and its local flavour) composes each job's config in the worker process:
+    # the generated method_label group must be found there too
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    out = tmp_path / "runs"
+    run_sweep(out, "tasks=[FetchReach-v4]", "methods=[heuristic]", "seeds=[0,1]", "hydra/launcher=submitit_local",
+              "hydra.launcher.timeout_min=10", "eval.episodes=2", "eval.num_envs=1", "progress_bar=false")
+    assert set(_summaries(out)) == {"FetchReach-v4/heuristic/superior/seed0", "FetchReach-v4/heuristic/superior/seed1"}
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

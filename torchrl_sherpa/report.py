@@ -24,7 +24,6 @@ import logging
 import math
 import os
 import re
-from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -237,16 +236,26 @@ def _segments(label: str) -> tuple[str, int]:
     return (m["base"], int(m["n"])) if m else (label, 2)
 
 
-def plot_segments(cells, task: str, variant: str, path: Path) -> Path | None:
-    """Fig. 4: SHERPA with n segments (``sherpa-seg<n>``, ``sherpa`` is n = 2); ``None`` without ablation runs."""
+def _segment_runs(cells, task: str, variant: str, base: str) -> dict[int, Cell]:
     runs = {}
     for (t, lab, v), c in cells.items():
-        base, n = _segments(lab)
-        if t == task and v == variant and base == "sherpa":
+        b, n = _segments(lab)
+        if t == task and v == variant and b == base:
             runs[n] = c
+    return runs
+
+
+def _segment_bases(cells, variant: str) -> list[str]:
+    """Labels with a segment ablation (``sherpa``, ``sherpa+pr``): those with some ``-seg<n>`` run."""
+    return sorted({m["base"] for (_, lab, v) in cells if v == variant and (m := _SEG.match(lab))})
+
+
+def plot_segments(cells, task: str, variant: str, path: Path, base: str = "sherpa") -> Path | None:
+    """Fig. 4: ``base`` with n segments (``base-seg<n>``; ``base`` itself is n = 2); ``None`` without ablation runs."""
+    runs = _segment_runs(cells, task, variant, base)
     if len(runs) < 2:
         return None
-    fig, ax = _figure(f"{task}: number of segments")
+    fig, ax = _figure(f"{task}: number of segments ({base})")
     _plot_cells(ax, [(runs[n], f"n = {n}") for n in sorted(runs)])
     return _save(fig, path)
 
@@ -282,21 +291,17 @@ def _variant_table(cells, label: str = "sherpa"):
 
 
 def _segment_table(cells, variant: str):
-    rows, ns = [], set()
-    per_task = defaultdict(dict)
-    for (t, lab, v), c in cells.items():
-        base, n = _segments(lab)
-        if v == variant and base == "sherpa":
-            per_task[t][n] = c
-    per_task = {t: d for t, d in per_task.items() if len(d) > 1}
-    if not per_task:
+    per = {(t, b): _segment_runs(cells, t, variant, b) for b in _segment_bases(cells, variant) for t in _tasks(cells)}
+    per = {k: d for k, d in per.items() if len(d) > 1}
+    if not per:
         return None
-    ns = sorted({n for d in per_task.values() for n in d})
-    header = ["task"] + [f"n={n} {m}" for n in ns for m in ("Max", "AUC")]
-    for t in sorted(per_task):
-        row = [t]
+    ns = sorted({n for d in per.values() for n in d})
+    header = ["task", "method"] + [f"n={n} {m}" for n in ns for m in ("Max", "AUC")]
+    rows = []
+    for (t, b), d in sorted(per.items()):
+        row = [t, b]
         for n in ns:
-            c = per_task[t].get(n)
+            c = d.get(n)
             row += [fmt(*c.stat("max_success"), 1), fmt(*c.stat("auc"), 2)] if c else ["–", "–"]
         rows.append(row)
     return header, rows
@@ -334,8 +339,9 @@ def write_report(
     figures: list[Path] = []
     for task in _tasks(cells):
         safe = task.replace("/", "_")
-        for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"),
-                    plot_segments(cells, task, variant, out / f"segments_{safe}.png"),
+        seg = [plot_segments(cells, task, variant, out / f"segments_{safe}{'' if b == 'sherpa' else '_' + b}.png", b)
+               for b in _segment_bases(cells, variant)]
+        for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"), *seg,
                     plot_heuristics(cells, task, out / f"heuristics_{safe}.png")):
             if fig is not None:
                 figures.append(fig)
