@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import atexit
 import ctypes.util
 import logging
 import os
@@ -317,6 +318,7 @@ class VideoHook:
 
         if self.env is None:
             self.env = make_render_env(self.task, self.seed)
+            atexit.register(self.close)  # before interpreter teardown, while the GL display lives
         clip, ok = render_episode(self.env, self.actor, task_spec(self.task).max_episode_steps, seed=self.seed)
         clip = _caption(_resize(clip, self.width), f"{frames} frames {'success' if ok else 'fail'}")
         path = write_video(clip, self.out_dir / f"eval_{int(frames):09d}.gif", self.fps)
