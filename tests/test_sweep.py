@@ -151,7 +151,8 @@ def test_ray_launcher_on_a_local_head(tmp_path):
     port = _free_port()
     head = subprocess.Popen(
         [str(ray_bin), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
-         "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={tmp}", "--block"],
+         "--include-dashboard=false", "--disable-usage-stats", "--object-store-memory=100000000",
+         f"--temp-dir={tmp}", "--block"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True,
     )
     old = dict(os.environ)
