@@ -133,6 +133,12 @@ def test_submitit_local_launcher_composes_in_the_worker(tmp_path):
     assert set(_summaries(out)) == {"FetchReach-v4/heuristic/superior/seed0", "FetchReach-v4/heuristic/superior/seed1"}
 
 
+def _accepts(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(1)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -149,18 +155,19 @@ def test_ray_launcher_on_a_local_head(tmp_path):
     env = dict(os.environ, RAY_AUTH_TOKEN_PATH=str(token), RAY_USAGE_STATS_ENABLED="0", OMP_NUM_THREADS="1",
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     port = _free_port()
+    head_log = open(tmp / "head.log", "w")
     head = subprocess.Popen(
         [str(ray_bin), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
          "--include-dashboard=false", "--disable-usage-stats", "--object-store-memory=100000000",
          f"--temp-dir={tmp}", "--block"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True,
+        stdout=head_log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
     )
     old = dict(os.environ)
     try:
         os.environ.update(RAY_AUTH_TOKEN_PATH=str(token), RAY_USAGE_STATS_ENABLED="0")
         deadline = time.time() + 120
-        while not list(tmp.glob("session_latest")) and time.time() < deadline:
-            assert head.poll() is None, head.stdout.read()
+        while not _accepts(port) or not list(tmp.glob("session_latest")):
+            assert head.poll() is None and time.time() < deadline, (tmp / "head.log").read_text()[-3000:]
             time.sleep(1)
         out = tmp_path / "runs"
         proc = run_sweep(out, "tasks=[FetchReach-v4]", "methods=[heuristic]", "seeds=[0,1]",
@@ -183,4 +190,5 @@ def test_ray_launcher_on_a_local_head(tmp_path):
         except ProcessLookupError:
             pass
         head.wait(timeout=15)
+        head_log.close()
         shutil.rmtree(tmp, ignore_errors=True)
