@@ -123,6 +123,33 @@ def test_rerun_of_a_killed_sweep_skips_finished_runs_and_resumes_the_rest(tiny_s
     assert s["eval_curve"]["frames"][0] == 0 and s["eval_curve"]["frames"][-1] == 200
 
 
+def test_sigkilled_sweep_resumes_the_interrupted_run(tmp_path):
+    # a real kill -9 of the whole sweep (front, Hydra and the run) once the run has a checkpoint
+    from sweeps import TINY_RUN
+
+    out = tmp_path / "runs"
+    args = [sys.executable, str(SWEEP), "tasks=[FetchReach-v4]", "methods=[sherpa]", "seeds=[0]",
+            *[a for a in TINY_RUN if not a.startswith("collector.total_frames")], "collector.total_frames=400",
+            f"hydra.sweep.dir={out}"]
+    env = dict(os.environ, WANDB_MODE="offline", OMP_NUM_THREADS="1")
+    run = out / "FetchReach-v4" / "sherpa" / "superior" / "seed0"
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.time() + 300
+        while not (run / "checkpoints" / "ckpt_000000000100" / "state.pt").is_file():
+            assert proc.poll() is None and time.time() < deadline, "the sweep ended before its first checkpoint"
+            time.sleep(0.2)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    assert not (run / "summary.json").exists()
+    done = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600, stdin=subprocess.DEVNULL)
+    assert done.returncode == 0, done.stderr[-3000:]
+    s = json.loads((run / "summary.json").read_text())
+    assert s["resumed_from"] is not None and s["total_frames"] == 400
+
+
 def test_submitit_local_launcher_composes_in_the_worker(tmp_path):
     # submitit (SLURM, and its local flavour) composes each job's config in the worker process:
     # the generated method_label group must be found there too
