@@ -11,6 +11,8 @@
 Runs land in ``runs/<task>/<label>/<variant>/seed<seed>``. Finished runs (``summary.json``) return
 at once and interrupted ones resume from their last checkpoint (``resume=auto``), so re-running a
 killed sweep continues where it stopped. ``--dry-run`` prints the Hydra command and exits.
+``preset=table_i|table_ii|fig3|fig4|fig5`` starts from the grid of the paper's table or figure
+(``recipes/sweeps/*.yaml``); arguments given beside it replace its grid keys or add overrides.
 """
 
 from __future__ import annotations
@@ -23,13 +25,14 @@ from pathlib import Path
 from torchrl_sherpa.sweep import SweepError, sweep_command
 
 RECIPE = Path(__file__).resolve().parent / "sherpa_sac.py"
+PRESETS = Path(__file__).resolve().parent / "sweeps"
 
 
 def main(argv: list[str]) -> int:
     dry = "--dry-run" in argv
     argv = [a for a in argv if a != "--dry-run"]
     try:
-        cmd = sweep_command(argv, RECIPE, write=not dry)
+        cmd = sweep_command(argv, RECIPE, write=not dry, presets_dir=PRESETS)
     except SweepError as err:
         print(f"sweep: {err}", file=sys.stderr)
         return 2

@@ -78,6 +78,31 @@ def test_grid_fields_cannot_be_overridden_directly():
     assert grid == {"tasks": ["FetchReach-v4"], "methods": ["sherpa"], "seeds": ["0"]} and rest == ["eval.episodes=5"]
 
 
+PRESETS = ROOT / "recipes" / "sweeps"
+ALL_METHODS = ("sherpa", "herpa", "heuristic", "rlingua", "sac_her", "td3_her")  # with the lead's trainer
+
+
+@pytest.mark.parametrize("name", ["table_i", "table_ii", "fig3", "fig4", "fig5"])
+def test_paper_presets_are_valid_grids(name):
+    from torchrl_sherpa.envs import TASKS
+
+    grid, rest = parse_sweep_args([f"preset={name}"], PRESETS)
+    assert set(grid["tasks"]) <= set(TASKS) and len(grid["seeds"]) == 5 and rest == []
+    for label in grid["methods"]:
+        parse_method_label(label, known=ALL_METHODS)
+
+
+def test_preset_keys_given_beside_it_win(tmp_path):
+    grid, rest = parse_sweep_args(["preset=fig5", "seeds=[7]", "collector.total_frames=10"], PRESETS)
+    assert grid["seeds"] == ["7"] and grid["variants"] == ["superior", "inferior"]
+    assert rest == ["collector.total_frames=10"]
+    (tmp_path / "mine.yaml").write_text("tasks: [FetchReach-v4]\nmethods: [sherpa]\noverrides: [eval.episodes=3]\n")
+    grid, rest = parse_sweep_args([f"preset={tmp_path / 'mine.yaml'}", "eval.episodes=4"], PRESETS)
+    assert grid["tasks"] == ["FetchReach-v4"] and rest == ["eval.episodes=3", "eval.episodes=4"]
+    with pytest.raises(SweepError, match="Presets: fig3, fig4, fig5, table_i, table_ii"):
+        parse_sweep_args(["preset=table_iii"], PRESETS)
+
+
 def test_cli_refuses_a_bad_label_before_launching(tmp_path):
     out = subprocess.run(
         [sys.executable, str(SWEEP), "tasks=[FetchReach-v4]", "methods=[sherpa-seg2]", f"hydra.sweep.dir={tmp_path}"],

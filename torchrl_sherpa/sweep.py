@@ -34,6 +34,7 @@ from typing import Sequence
 __all__ = [
     "GRID_KEYS",
     "SweepError",
+    "load_preset",
     "method_label_yaml",
     "parse_method_label",
     "parse_sweep_args",
@@ -128,17 +129,48 @@ def _parse_list(arg: str) -> list[str]:
     return [str(v) for v in value]
 
 
-def parse_sweep_args(argv: Sequence[str]) -> tuple[dict[str, list[str]], list[str]]:
+def load_preset(name: str, presets_dir: str | os.PathLike | None = None) -> tuple[dict[str, list[str]], list[str]]:
+    """A named grid: ``<presets_dir>/<name>.yaml`` (or a path to a YAML file).
+
+    The file holds grid keys (``tasks``, ``methods``, ``seeds``, ``variants``) and optionally
+    ``overrides``, a list of overrides passed to every run.
+    """
+    from omegaconf import OmegaConf
+
+    path = Path(name)
+    if path.suffix not in (".yaml", ".yml"):
+        path = Path(presets_dir or ".") / f"{name}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in Path(presets_dir).glob("*.yaml")) if presets_dir else []
+        raise SweepError(f"No sweep preset {name!r} ({path}). Presets: {', '.join(known) or 'none'}.")
+    data = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    unknown = set(data) - set(GRID_KEYS) - {"overrides"}
+    if unknown:
+        raise SweepError(f"Preset {path}: unknown keys {sorted(unknown)}; use {sorted(GRID_KEYS)} and overrides.")
+    grid = {k: [str(v) for v in (data[k] if isinstance(data[k], list) else [data[k]])] for k in GRID_KEYS if k in data}
+    return grid, [str(o) for o in data.get("overrides", [])]
+
+
+def parse_sweep_args(
+    argv: Sequence[str], presets_dir: str | os.PathLike | None = None
+) -> tuple[dict[str, list[str]], list[str]]:
     """Splits ``recipes/sweep.py`` arguments into the grid and the overrides passed to each run.
 
     Grid keys take Hydra lists (``seeds=[0,1,2]``; a single value is a list of one). Everything
     else (``collector.total_frames=20000``, ``hydra/launcher=joblib``, ``hydra.launcher.n_jobs=4``)
-    is passed to the multirun unchanged.
+    is passed to the multirun unchanged. ``preset=<name>`` starts from a grid file of
+    ``presets_dir`` (:func:`load_preset`); grid keys given on the command line replace the
+    preset's, other overrides come after the preset's (so they win).
     """
     grid: dict[str, list[str]] = {}
     rest: list[str] = []
     for arg in argv:
-        key, eq, _ = arg.partition("=")
+        key, eq, value = arg.partition("=")
+        if eq and key == "preset":
+            pgrid, prest = load_preset(value, presets_dir)
+            grid = {**pgrid, **grid}
+            rest = prest + rest
+            continue
         if eq and key in GRID_KEYS:
             values = _parse_list(arg)
             if not values:
@@ -175,7 +207,8 @@ def _sweep_dir(rest: Sequence[str]) -> tuple[Path, list[str]]:
 
 
 def sweep_command(
-    argv: Sequence[str], recipe: str | os.PathLike, python: str = sys.executable, write: bool = True
+    argv: Sequence[str], recipe: str | os.PathLike, python: str = sys.executable, write: bool = True,
+    presets_dir: str | os.PathLike | None = None,
 ) -> list[str]:
     """The ``python recipes/sherpa_sac.py --multirun ...`` command line of a sweep request.
 
@@ -184,6 +217,7 @@ def sweep_command(
         recipe: path of ``recipes/sherpa_sac.py``.
         python: interpreter to run it with.
         write: write the ``method_label`` group files (``False``: only build the command).
+        presets_dir: where ``preset=<name>`` grids live (``recipes/sweeps``).
 
     Examples:
         >>> cmd = sweep_command(["tasks=[FetchReach-v4]", "methods=[sherpa+pr]", "seeds=[0,1]"],
@@ -191,7 +225,7 @@ def sweep_command(
         >>> [c for c in cmd if not c.startswith("hydra.")][:6]
         ['python', 'recipes/sherpa_sac.py', '--multirun', 'env.task=FetchReach-v4', '+method_label=sherpa+pr', 'seed=0,1']
     """
-    grid, rest = parse_sweep_args(argv)
+    grid, rest = parse_sweep_args(argv, presets_dir)
     for label in grid["methods"]:
         parse_method_label(label)
     sweep_dir, rest = _sweep_dir(rest)
