@@ -4,7 +4,7 @@
 # (summary.json present) return at once, so re-running continues a stopped sweep.
 #   bash benchmarks/methods_table.sh [OUT_DIR] [SEEDS]      e.g. bash benchmarks/methods_table.sh runs/table 0,1
 # Budgets: 5,000 env steps each (eval every 500 on FetchReach, every 1,000 on the push tasks);
-# 20 eval episodes per point. Then the table: python benchmarks/methods_table.py OUT_DIR
+# 20 eval episodes per point. Then the tables and curves: python recipes/report.py OUT_DIR --out OUT_DIR/report
 set -euo pipefail
 OUT=${1:-runs/table}
 SEEDS=${2:-0,1}
@@ -18,4 +18,4 @@ run() {  # task frames eval_every
 run FetchReach-v4 5000 500
 run FetchPush-v4 5000 1000
 run PandaPush-v3 5000 1000
-python benchmarks/methods_table.py "$OUT"
+python recipes/report.py "$OUT" --out "$OUT/report"

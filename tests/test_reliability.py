@@ -128,3 +128,37 @@ def test_wandb_without_a_key_falls_back_to_offline_and_says_so(tmp_path, monkeyp
     assert list((tmp_path / "wandb").glob("offline-run-*"))
     with pytest.raises(ValueError, match="backend"):
         make_logger("mlflow2", str(tmp_path), "t")
+
+
+def test_checkpoint_with_an_empty_buffer_round_trips(tmp_path):
+    """D_H stays empty when the heuristic never acts (herpa.prob=0); the checkpoint still works."""
+    from torchrl_sherpa.training.trainer import CheckpointHook
+
+    cfg = cfg_with(*TINY, "method=herpa", "herpa.prob=0.0")
+    run = build_run(cfg, tmp_path)
+    run.trainer.train()
+    assert len(run.replay.heuristic_buffer) == 0 and len(run.replay.actor_buffer) == 200
+    path = CheckpointHook(run, 100, 2).save()
+    assert load_checkpoint(path)["empty_buffers"] == ["d_h"]
+    again = build_run(cfg, tmp_path, start_frames=200)
+    restore_run(again, path)
+    assert len(again.replay.heuristic_buffer) == 0
+    torch.testing.assert_close(again.replay.actor_buffer[:]["observation"], run.replay.actor_buffer[:]["observation"])
+
+
+def test_resumed_run_evaluates_on_the_same_frames(tmp_path):
+    """Checkpoints are written after that frame's evaluation: a resume does not shift the curve."""
+    cfg = cfg_with(*LONG[:-1], "checkpoint.keep=10", "collector.total_frames=400")
+    full = train(cfg, tmp_path / "full")
+    ckpts = list_checkpoints(tmp_path / "full" / "checkpoints")
+    first = [p for p in ckpts if p.name.endswith("000000000200")]
+    assert first, [p.name for p in ckpts]
+    assert [f for f, _ in load_checkpoint(first[0])["eval"]["curve"]] == [0, 200]
+    # resume a copy of the run from its frame-200 checkpoint
+    import shutil
+
+    part = tmp_path / "part"
+    (part / "checkpoints").mkdir(parents=True)
+    shutil.copytree(first[0], part / "checkpoints" / first[0].name)
+    resumed = train(cfg_with(*LONG[:-1], "collector.total_frames=400", f"resume={part}"), part)
+    assert resumed["eval_curve"]["frames"] == full["eval_curve"]["frames"] == [0, 200, 400]

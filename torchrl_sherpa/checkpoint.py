@@ -59,9 +59,14 @@ def save_checkpoint(
     tmp.mkdir()
     payload = dict(state)
     payload["format_version"] = FORMAT_VERSION
+    # an empty buffer (D_H of a run whose episodes were all actor-led so far, a HER buffer
+    # before its first finished episode) has no initialised storage to dump: recorded by name
+    empty = [name for name, rb in (buffers or {}).items() if len(rb) == 0]
+    payload["empty_buffers"] = empty
     torch.save(payload, tmp / "state.pt")
     for name, rb in (buffers or {}).items():
-        rb.dumps(tmp / name)
+        if name not in empty:
+            rb.dumps(tmp / name)
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
@@ -93,7 +98,11 @@ def load_checkpoint(path: str | os.PathLike, buffers: dict[str, Any] | None = No
             f"Checkpoint {file} has format version {version!r}; this torchrl_sherpa reads version "
             f"{FORMAT_VERSION}."
         )
+    empty = set(state.get("empty_buffers", ()))
     for name, rb in (buffers or {}).items():
+        if name in empty:
+            rb.empty()
+            continue
         try:
             rb.loads(path / name)
         except Exception as err:

@@ -19,7 +19,6 @@ import atexit
 import ctypes.util
 import logging
 import os
-import sys
 from pathlib import Path
 from typing import Sequence
 

@@ -479,7 +479,12 @@ def _check_compatible(state: dict, cfg: DictConfig, where) -> None:
 
 
 class CheckpointHook:
-    """Saves a checkpoint every ``every_frames`` collected frames (``post_steps``)."""
+    """Saves a checkpoint every ``every_frames`` collected frames.
+
+    Registered at ``post_steps_log`` after the :class:`EvalHook`, so a checkpoint written at a
+    frame holds that frame's evaluation and a resumed run evaluates on the same frames as an
+    uninterrupted one.
+    """
 
     def __init__(self, run: SherpaRun, every_frames: int, keep: int) -> None:
         self.run = run
@@ -502,7 +507,7 @@ class CheckpointHook:
         self.seconds += time.perf_counter() - t0
         return self.last
 
-    def __call__(self) -> None:
+    def __call__(self, batch: TensorDictBase | None = None) -> None:
         if self.every_frames > 0 and self.run.trainer.collected_frames >= self.next_save:
             self.save()
             frames = self.run.trainer.collected_frames
@@ -599,7 +604,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
     if ckpt_path is not None:
         restore_run(run, ckpt_path)
     ckpt = CheckpointHook(run, cfg.checkpoint.every_frames, cfg.checkpoint.keep)
-    run.trainer.register_op("post_steps", ckpt)
+    run.trainer.register_op("post_steps_log", ckpt)  # after the EvalHook (see CheckpointHook)
     spec = task_spec(cfg.env.task)
     heuristic_success = None
     if cfg.eval.heuristic_baseline:
