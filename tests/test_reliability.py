@@ -140,6 +140,9 @@ def test_checkpoint_with_an_empty_buffer_round_trips(tmp_path):
     assert len(run.replay.heuristic_buffer) == 0 and len(run.replay.actor_buffer) == 200
     path = CheckpointHook(run, 100, 2).save()
     assert load_checkpoint(path)["empty_buffers"] == ["d_h"]
+    # only the 200 stored rows are written, not the 1,000,000-row preallocated storage
+    size = sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+    assert size < 5_000_000, size
     again = build_run(cfg, tmp_path, start_frames=200)
     restore_run(again, path)
     assert len(again.replay.heuristic_buffer) == 0

@@ -12,7 +12,7 @@ import torch
 __all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "list_checkpoints", "FORMAT_VERSION"]
 
 #: bumped whenever the checkpoint layout changes incompatibly
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: replay buffers as their filled rows (buffer.pt), not rb.dumps
 
 
 class CheckpointError(RuntimeError):
@@ -31,6 +31,42 @@ def list_checkpoints(root: str | os.PathLike) -> list[Path]:
     return sorted(p for p in root.glob("ckpt_*") if (p / "state.pt").is_file() and not p.name.endswith(".tmp"))
 
 
+def _dump_buffer(rb, path: Path) -> None:
+    """Writes the *filled* rows of a replay buffer with its writer, sampler and RNG state.
+
+    TorchRL's ``rb.dumps`` memory-maps the whole preallocated storage, i.e. every one of a
+    1,000,000-row buffer's rows even when it holds 200 (hundreds of MB per checkpoint); only
+    the stored rows are written here, in storage order, so a reload puts each row back at its
+    index.
+    """
+    path.mkdir()
+    n = len(rb)
+    rng = getattr(rb, "_rng", None)
+    torch.save(
+        {
+            "rows": n,
+            "data": rb.storage[:n].clone() if n else None,
+            "writer": rb._writer.state_dict(),
+            "sampler": rb._sampler.state_dict(),
+            "rng": rng.get_state() if isinstance(rng, torch.Generator) else None,
+        },
+        path / "buffer.pt",
+    )
+
+
+def _load_buffer(rb, path: Path) -> None:
+    """Inverse of :func:`_dump_buffer` (the buffer must be built with the same capacity)."""
+    state = torch.load(path / "buffer.pt", map_location="cpu", weights_only=False)
+    rb.empty()
+    if state["rows"]:
+        rb.extend(state["data"])
+    rb._writer.load_state_dict(state["writer"])
+    rb._sampler.load_state_dict(state["sampler"])
+    rng = getattr(rb, "_rng", None)
+    if state["rng"] is not None and isinstance(rng, torch.Generator):
+        rng.set_state(state["rng"])
+
+
 def save_checkpoint(
     root: str | os.PathLike,
     frames: int,
@@ -38,7 +74,7 @@ def save_checkpoint(
     buffers: dict[str, Any] | None = None,
     keep: int = 2,
 ) -> Path:
-    """Writes ``state`` (``torch.save``) and each replay buffer (``rb.dumps``) atomically.
+    """Writes ``state`` (``torch.save``) and the filled rows of each replay buffer atomically.
 
     Everything goes to a temporary folder that is renamed into place once complete, so a
     crash mid-write leaves the previous checkpoints intact. Only the last ``keep`` are kept.
@@ -60,13 +96,13 @@ def save_checkpoint(
     payload = dict(state)
     payload["format_version"] = FORMAT_VERSION
     # an empty buffer (D_H of a run whose episodes were all actor-led so far, a HER buffer
-    # before its first finished episode) has no initialised storage to dump: recorded by name
+    # before its first finished episode) has nothing to dump: recorded by name
     empty = [name for name, rb in (buffers or {}).items() if len(rb) == 0]
     payload["empty_buffers"] = empty
     torch.save(payload, tmp / "state.pt")
     for name, rb in (buffers or {}).items():
         if name not in empty:
-            rb.dumps(tmp / name)
+            _dump_buffer(rb, tmp / name)
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
@@ -104,7 +140,7 @@ def load_checkpoint(path: str | os.PathLike, buffers: dict[str, Any] | None = No
             rb.empty()
             continue
         try:
-            rb.loads(path / name)
+            _load_buffer(rb, path / name)
         except Exception as err:
             raise CheckpointError(f"Replay buffer {name!r} in {path} could not be loaded: {err}") from err
     return state
