@@ -93,7 +93,7 @@ def test_soft_update_moves_by_tau(reach_loss):
     "override,match",
     [
         ("env.task=FetchFly-v0", "Known tasks"),
-        ("method=ppo", "Methods: sherpa, herpa, heuristic"),
+        ("method=ppo", "Methods: sherpa, herpa, rlingua, sac_her, td3_her, heuristic"),
         ("heuristic.variant=mediocre", "Variants"),
         ("relay.num_segments=0", "num_segments"),
         ("relay.num_segments=51", "num_segments"),
