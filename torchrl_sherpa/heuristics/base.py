@@ -131,6 +131,8 @@ class Heuristic(TensorDictModuleBase):
     @staticmethod
     def phase_index(conditions: torch.Tensor) -> torch.Tensor:
         """Index of the true condition per row (``-1`` when none holds), shape ``[*B, 1]``."""
+        if conditions.shape[-1] == 0:  # an empty condition set: no phase ever holds
+            return torch.full((*conditions.shape[:-1], 1), -1, dtype=torch.long, device=conditions.device)
         any_ = conditions.any(-1, keepdim=True)
         idx = conditions.long().argmax(-1, keepdim=True)
         return torch.where(any_, idx, torch.full_like(idx, -1))
