@@ -15,6 +15,7 @@ TINY_RUN = [
     "collector.total_frames=200",
     "collector.learning_starts=100",
     "replay_buffer.batch_size=32",
+    "replay_buffer.size=10000",  # tiny runs: no 1,000,000-row storage to allocate
     "network.hidden=[32]",
     "network.obs_norm_episodes=1",
     "eval.every_frames=100",

@@ -36,6 +36,7 @@ TINY = [
     "collector.frames_per_batch=10",
     "collector.learning_starts=100",
     "replay_buffer.batch_size=32",
+    "replay_buffer.size=10000",  # tiny runs: no 1,000,000-row storage to allocate
     "network.hidden=[32,32]",
     "network.obs_norm_episodes=1",
     "eval.every_frames=100",
