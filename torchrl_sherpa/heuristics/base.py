@@ -16,7 +16,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-__all__ = ["Heuristic", "move_towards", "exclusive"]
+__all__ = ["Heuristic", "RuleHeuristic", "move_towards", "exclusive"]
 
 
 def move_towards(
@@ -110,8 +110,17 @@ class Heuristic(TensorDictModuleBase):
         return state
 
     def _core(self, obs: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        cond = self.conditions(obs, goal)
-        return self.act(obs, goal, cond).clamp(-1.0, 1.0), self.phase_index(cond)
+        action, cond = self.act_and_conditions(obs, goal)
+        return action.clamp(-1.0, 1.0), self.phase_index(cond)
+
+    def act_and_conditions(self, observation: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The action and the condition set of one batch of states (what :meth:`forward` uses).
+
+        Default: :meth:`conditions`, then :meth:`act`. Heuristics whose rules yield both at once
+        (:class:`RuleHeuristic`) evaluate them once.
+        """
+        cond = self.conditions(observation, goal)
+        return self.act(observation, goal, cond), cond
 
     @property
     def num_conditions(self) -> int:
@@ -145,3 +154,30 @@ class Heuristic(TensorDictModuleBase):
         tensordict.set(self.action_key, action)
         tensordict.set(self.phase_key, phase)
         return tensordict
+
+
+class RuleHeuristic(Heuristic):
+    """A heuristic whose step rules give the move, the grip and the milestone flags together.
+
+    Subclasses implement ``_rules(observation, goal) -> (move, grip, *flags)`` and
+    ``_conditions_of(rules, observation, goal)`` (the condition set from those flags);
+    :meth:`act_and_conditions` evaluates the rules once per call, where :meth:`conditions`
+    followed by :meth:`act` would evaluate them twice.
+    """
+
+    def _rules(self, observation: torch.Tensor, goal: torch.Tensor) -> tuple:
+        raise NotImplementedError(f"{type(self).__name__} must implement _rules()")
+
+    def _conditions_of(self, rules: tuple, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError(f"{type(self).__name__} must implement _conditions_of()")
+
+    def conditions(self, observation, goal):
+        return self._conditions_of(self._rules(observation, goal), observation, goal)
+
+    def act(self, observation, goal, conditions):
+        move, grip = self._rules(observation, goal)[:2]
+        return torch.cat([move, grip], -1)
+
+    def act_and_conditions(self, observation, goal):
+        rules = self._rules(observation, goal)
+        return torch.cat([rules[0], rules[1]], -1), self._conditions_of(rules, observation, goal)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import torch
 
-from torchrl_sherpa.heuristics.base import Heuristic, exclusive
+from torchrl_sherpa.heuristics.base import RuleHeuristic, exclusive
 from torchrl_sherpa.heuristics.strategies import _pick_place_rules
 
 __all__ = ["FetchStackHeuristic", "FetchCleanHeuristic", "FetchBoxPlaceHeuristic"]
@@ -38,8 +38,14 @@ def _carry_waypoint(obj: torch.Tensor, target: torch.Tensor, lift_z: torch.Tenso
     return torch.where(far & low, up, torch.where(far, over, target))
 
 
-class _ChainedPickPlace(Heuristic):
-    """Shared knobs and one pick-carry-release step towards a final target."""
+class _ChainedPickPlace(RuleHeuristic):
+    """Shared knobs and one pick-carry-release step towards a final target.
+
+    Default condition set: the flags ``_rules`` returns after the move and the grip, in order.
+    """
+
+    def _conditions_of(self, rules, observation, goal):
+        return exclusive([x.squeeze(-1) for x in rules[2:]])
 
     action_dim = 4
 
@@ -137,13 +143,6 @@ class FetchStackHeuristic(_ChainedPickPlace):
         move, grip = self._hold(move, grip, stacked & ~grasped2)
         return move, grip, grasped1, released, grasped2 & released, stacked
 
-    def conditions(self, observation, goal):
-        _, _, *c = self._rules(observation, goal)
-        return exclusive([x.squeeze(-1) for x in c])
-
-    def act(self, observation, goal, conditions):
-        move, grip, *_ = self._rules(observation, goal)
-        return torch.cat([move, grip], -1)
 
 
 class FetchCleanHeuristic(_ChainedPickPlace):
@@ -205,15 +204,11 @@ class FetchCleanHeuristic(_ChainedPickPlace):
         n_in = inside.long().sum(-1)
         return move, grip, grasped_any.squeeze(-1), n_in
 
-    def conditions(self, observation, goal):
-        _, _, grasped, n_in = self._rules(observation, goal)
+    def _conditions_of(self, rules, observation, goal):
+        _, _, grasped, n_in = rules
         return exclusive([
             grasped & (n_in == 0), n_in == 1, grasped & (n_in == 1), n_in == 2, grasped & (n_in == 2), n_in == 3,
         ])
-
-    def act(self, observation, goal, conditions):
-        move, grip, _, _ = self._rules(observation, goal)
-        return torch.cat([move, grip], -1)
 
 
 class FetchBoxPlaceHeuristic(_ChainedPickPlace):
@@ -278,10 +273,3 @@ class FetchBoxPlaceHeuristic(_ChainedPickPlace):
         move, grip = self._hold(move, grip, in_box)
         return move, grip, handle_grasped & ~lid_off, released, block_grasped & released, in_box
 
-    def conditions(self, observation, goal):
-        _, _, *c = self._rules(observation, goal)
-        return exclusive([x.squeeze(-1) for x in c])
-
-    def act(self, observation, goal, conditions):
-        move, grip, *_ = self._rules(observation, goal)
-        return torch.cat([move, grip], -1)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-from torchrl_sherpa.heuristics.base import Heuristic, exclusive, move_towards
+from torchrl_sherpa.heuristics.base import Heuristic, RuleHeuristic, exclusive, move_towards
 
 __all__ = ["ReachHeuristic", "PushHeuristic", "PickAndPlaceHeuristic", "SlideHeuristic", "StackHeuristic"]
 
@@ -226,7 +226,7 @@ def _pick_place_rules(
     return move, grip, conds
 
 
-class PickAndPlaceHeuristic(Heuristic):
+class PickAndPlaceHeuristic(RuleHeuristic):
     """Grasp a block and carry it to a goal (possibly in the air).
 
     Condition set (latest stage wins): ``C_1`` gripper above the block, ``C_2`` block grasped,
@@ -280,18 +280,14 @@ class PickAndPlaceHeuristic(Heuristic):
             grasp_tol=self.grasp_tol, gain=self.gain, max_speed=self.max_speed,
         )
 
-    def conditions(self, observation, goal):
+    def _conditions_of(self, rules, observation, goal):
         ee, obj, _ = self._parts(observation)
-        _, _, c = self._rules(observation, goal)
+        c = rules[2]
         at_goal = (obj - goal[..., :3]).norm(dim=-1) < self.goal_tol
         return exclusive([c["above"].squeeze(-1), c["grasped"].squeeze(-1), at_goal])
 
-    def act(self, observation, goal, conditions):
-        move, grip, _ = self._rules(observation, goal)
-        return torch.cat([move, grip], -1)
 
-
-class StackHeuristic(Heuristic):
+class StackHeuristic(RuleHeuristic):
     """Stack two blocks: place block 1 on its goal, release and rise, then block 2 on top.
 
     Condition set: ``C_1`` block 1 grasped, ``C_2`` block 1 placed (and released), ``C_3`` block 2
@@ -351,14 +347,10 @@ class StackHeuristic(Heuristic):
         grip = torch.where(stage2, gr2, gr1)
         return move, grip, c1, c2, released, (o1, o2, g1, g2)
 
-    def conditions(self, observation, goal):
-        _, _, c1, c2, released, (o1, o2, g1, g2) = self._rules(observation, goal)
+    def _conditions_of(self, rules, observation, goal):
+        _, _, c1, c2, released, (o1, o2, g1, g2) = rules
         stacked = ((o1 - g1).norm(dim=-1) < self.goal_tol) & ((o2 - g2).norm(dim=-1) < self.goal_tol)
         return exclusive([c1["grasped"].squeeze(-1), released.squeeze(-1), c2["grasped"].squeeze(-1) & released.squeeze(-1), stacked])
-
-    def act(self, observation, goal, conditions):
-        move, grip, *_ = self._rules(observation, goal)
-        return torch.cat([move, grip], -1)
 
 
 class SlideHeuristic(PushHeuristic):
