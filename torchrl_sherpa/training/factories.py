@@ -52,6 +52,22 @@ def _activation(name: str) -> type[nn.Module]:
         raise ValueError(f"Unknown activation {name!r}; choose from {sorted(_ACTIVATIONS)}.") from None
 
 
+def _policy_trunk(env, out_features, hidden, activation, obs_key, device, obs_norm) -> list[nn.Module]:
+    """[RunningNorm (optional), MLP]: the layers both actors share, over ``obs_key``."""
+    obs_dim = env.observation_spec_unbatched[obs_key].shape[-1]
+    layers = [RunningNorm(obs_dim).to(device)] if obs_norm else []
+    layers.append(
+        MLP(
+            in_features=obs_dim,
+            out_features=out_features,
+            num_cells=list(hidden),
+            activation_class=_activation(activation),
+            device=device,
+        )
+    )
+    return layers
+
+
 def make_sac_actor(
     env: EnvBase,
     hidden: Sequence[int] = (256, 256, 256),
@@ -73,17 +89,8 @@ def make_sac_actor(
         torch.Size([4])
     """
     action_spec = env.full_action_spec_unbatched["action"]
-    obs_dim = env.observation_spec_unbatched[obs_key].shape[-1]
-    layers = [RunningNorm(obs_dim).to(device)] if obs_norm else []
     net = nn.Sequential(
-        *layers,
-        MLP(
-            in_features=obs_dim,
-            out_features=2 * action_spec.shape[-1],
-            num_cells=list(hidden),
-            activation_class=_activation(activation),
-            device=device,
-        ),
+        *_policy_trunk(env, 2 * action_spec.shape[-1], hidden, activation, obs_key, device, obs_norm),
         NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
     )
     module = TensorDictModule(net, in_keys=[obs_key], out_keys=["loc", "scale"])
@@ -183,18 +190,7 @@ def make_td3_actor(
         True
     """
     action_spec = env.full_action_spec_unbatched["action"]
-    obs_dim = env.observation_spec_unbatched[obs_key].shape[-1]
-    layers = [RunningNorm(obs_dim).to(device)] if obs_norm else []
-    net = nn.Sequential(
-        *layers,
-        MLP(
-            in_features=obs_dim,
-            out_features=action_spec.shape[-1],
-            num_cells=list(hidden),
-            activation_class=_activation(activation),
-            device=device,
-        ),
-    )
+    net = nn.Sequential(*_policy_trunk(env, action_spec.shape[-1], hidden, activation, obs_key, device, obs_norm))
     module = TensorDictModule(net, in_keys=[obs_key], out_keys=["param"])
     squash = TanhModule(in_keys=["param"], out_keys=["action"], spec=action_spec.to(device))
     return TensorDictSequential(module, squash)
