@@ -57,11 +57,27 @@ def test_parallel_batched_env():
         env.close()
 
 
-def test_seeded_reset_is_reproducible():
-    a = make_env("FetchPush-v4", seed=3).reset()["observation_goal"]
-    b = make_env("FetchPush-v4", seed=3).reset()["observation_goal"]
-    c = make_env("FetchPush-v4", seed=4).reset()["observation_goal"]
+def _goals(task, seed, resets=4, num_envs=1):
+    env = make_env(task, seed=seed, num_envs=num_envs)
+    try:
+        return torch.stack([env.reset()["desired_goal"] for _ in range(resets)])
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("task", ["FetchPush-v4", "PandaPush-v3", "FetchStack-v0"])
+def test_seeded_resets_are_reproducible(task):
+    # every reset, not only the first: panda-gym re-seeds itself from OS entropy on unseeded
+    # resets, which SeedChain prevents
+    a, b, c = _goals(task, 3), _goals(task, 3), _goals(task, 4)
     assert torch.equal(a, b) and not torch.equal(a, c)
+    assert len({tuple(g.tolist()) for g in a}) == a.shape[0]  # episodes differ from each other
+
+
+def test_seeded_batched_panda_envs_are_reproducible_and_distinct():
+    a, b = _goals("PandaReach-v3", 0, resets=2, num_envs=2), _goals("PandaReach-v3", 0, resets=2, num_envs=2)
+    assert torch.equal(a, b)
+    assert not torch.equal(a[:, 0], a[:, 1])
 
 
 def test_success_flag_follows_the_env():

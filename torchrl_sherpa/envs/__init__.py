@@ -4,10 +4,11 @@ from torchrl_sherpa.envs.make import (
     POLICY_OBS_KEY,
     TASKS,
     IsSuccessReader,
+    SeedChain,
     TaskSpec,
     make_env,
     make_gym_env,
     task_spec,
 )
 
-__all__ = ["POLICY_OBS_KEY", "TASKS", "IsSuccessReader", "TaskSpec", "make_env", "make_gym_env", "task_spec"]
+__all__ = ["POLICY_OBS_KEY", "TASKS", "IsSuccessReader", "SeedChain", "TaskSpec", "make_env", "make_gym_env", "task_spec"]

@@ -16,6 +16,7 @@ import functools
 from dataclasses import dataclass
 from typing import Any, Callable
 
+import gymnasium as gym
 import numpy as np
 import torch
 from torchrl.data import Binary, Composite
@@ -30,9 +31,9 @@ from torchrl.envs import (
     TransformedEnv,
 )
 from torchrl.envs.gym_like import BaseInfoDictReader
-from torchrl.envs.libs.gym import GymEnv
+from torchrl.envs.libs.gym import GymEnv, GymWrapper
 
-__all__ = ["TaskSpec", "TASKS", "make_env", "make_gym_env", "POLICY_OBS_KEY", "task_spec"]
+__all__ = ["TaskSpec", "TASKS", "IsSuccessReader", "make_env", "make_gym_env", "POLICY_OBS_KEY", "SeedChain", "task_spec"]
 
 #: Key of the flat policy input (``observation ⊕ desired_goal``).
 POLICY_OBS_KEY = "observation_goal"
@@ -128,8 +129,46 @@ def _register_suites(suite: str) -> None:
         import panda_gym  # noqa: F401  (registers Panda*-v3 on import)
 
 
+class SeedChain(gym.Wrapper):
+    """A gymnasium wrapper that keeps an env reproducible after its one seeded reset.
+
+    panda-gym 3.0.7 re-seeds its task RNG on *every* reset (``seeding.np_random(seed)``), so
+    a reset without a seed — every reset after the first — draws goals and object positions
+    from fresh OS entropy, and ``make_env("PandaPush-v3", seed=0)`` gave other episodes in
+    every process. This wrapper remembers a generator seeded by the last seeded reset and
+    hands each unseeded reset the next seed from it: the same seed gives the same episode
+    sequence, different seeds different ones. Before any seeded reset it changes nothing.
+
+    Examples:
+        >>> import panda_gym  # doctest: +ELLIPSIS
+        ...
+        >>> env = SeedChain(gym.make("PandaReach-v3"))
+        >>> a = [env.reset(seed=0)[0]["desired_goal"]] + [env.reset()[0]["desired_goal"] for _ in range(2)]
+        >>> b = [env.reset(seed=0)[0]["desired_goal"]] + [env.reset()[0]["desired_goal"] for _ in range(2)]
+        >>> all((x == y).all() for x, y in zip(a, b))
+        True
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._seed_rng: np.random.Generator | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._seed_rng = np.random.default_rng(int(seed))
+        elif self._seed_rng is not None:
+            seed = int(self._seed_rng.integers(2**31 - 1))
+        return self.env.reset(seed=seed, options=options)
+
+
+# GymEnv's own keyword arguments; the rest go to gymnasium.make
+_TORCHRL_GYM_KWARGS = ("from_pixels", "pixels_only", "frame_skip", "categorical_action_encoding", "batch_size")
+
+
 def make_gym_env(task: str, device: str | torch.device = "cpu", **gym_kwargs) -> EnvBase:
     """Builds one untransformed :class:`~torchrl.envs.GymEnv` for ``task`` with the success reader.
+
+    Panda tasks go through :class:`SeedChain`, so a seeded env replays the same episodes.
 
     Examples:
         >>> env = make_gym_env("FetchReach-v4")
@@ -138,7 +177,11 @@ def make_gym_env(task: str, device: str | torch.device = "cpu", **gym_kwargs) ->
     """
     spec = task_spec(task)
     _register_suites(spec.suite)
-    env = GymEnv(task, device=device, **gym_kwargs)
+    if spec.suite == "panda":
+        wrapper_kwargs = {k: gym_kwargs.pop(k) for k in _TORCHRL_GYM_KWARGS if k in gym_kwargs}
+        env = GymWrapper(SeedChain(gym.make(task, **gym_kwargs)), device=device, **wrapper_kwargs)
+    else:
+        env = GymEnv(task, device=device, **gym_kwargs)
     env.set_info_dict_reader(IsSuccessReader())
     return env
 
