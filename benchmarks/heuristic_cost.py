@@ -1,11 +1,17 @@
 """Cost of one heuristic call on 1,024 states, as a fraction of one env step (target < 5%).
 
 All are timed side by side in this process, eager and fused (``Heuristic.compile_core``):
-    python benchmarks/heuristic_cost.py
+    python benchmarks/heuristic_cost.py [TASK ...]
+
+Dynamo's caches are reset before each task: the heuristics share code objects (``Heuristic._core``,
+one ``_rules`` per class), and after ``torch._dynamo.config.recompile_limit`` (8) compilations of
+one code object Dynamo falls back to eager with its guard overhead on top, which made the 9th and
+later tasks of this loop look slower fused than eager.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 
 import torch
@@ -15,7 +21,8 @@ from torchrl_sherpa.heuristics import HEURISTICS, make_heuristic
 
 
 def per_call(fn, n: int) -> float:
-    fn()
+    for _ in range(10):
+        fn()
     t = time.perf_counter()
     for _ in range(n):
         fn()
@@ -23,10 +30,11 @@ def per_call(fn, n: int) -> float:
 
 
 def main() -> None:
+    tasks = sys.argv[1:] or sorted(HEURISTICS)
     torch.set_num_threads(1)
     print("| task | env step (ms) | heuristic on 1024 states, eager (ms) | ratio | compiled (ms) | ratio |")
     print("|---|---|---|---|---|---|")
-    for task in sorted(HEURISTICS):
+    for task in tasks:
         env = make_env(task, seed=0)
         td = env.reset()
         state = {"td": td}
@@ -40,6 +48,7 @@ def main() -> None:
         h = make_heuristic(task)
         big = batch.select(*h.in_keys)[torch.arange(1024) % batch.shape[0]]
         h_s = per_call(lambda: h(big.copy()), 200)
+        torch._dynamo.reset()
         hc = make_heuristic(task).compile_core(dynamic=False)
         hc(big.copy())  # compile outside the timing
         c_s = per_call(lambda: hc(big.copy()), 200)

@@ -84,15 +84,28 @@ def profile(run, task: str, n: int = 200) -> dict:
     for _ in range(50):
         run.replay.sample()
     sample_ms = 1e3 * (time.perf_counter() - t) / 50
-    t = time.perf_counter()
-    for _ in range(30):
-        losses = run.loss(batch)
-        sum(v for k, v in losses.items() if k.startswith("loss")).backward()
-        run.optimizer.step()
-        run.optimizer.zero_grad(set_to_none=True)
-        run.target_updater.step()
-    update_ms = 1e3 * (time.perf_counter() - t) / 30
-    return {"env_step": env_ms, "heuristic": heur_ms, "actor_forward": actor_ms, "sample_512": sample_ms, "sac_update_512": update_ms}
+    from torchrl_sherpa.training import make_optimizer
+
+    def updates(optimizer, n=10):
+        t = time.perf_counter()
+        for _ in range(n):
+            losses = run.loss(batch)
+            sum(v for k, v in losses.items() if k.startswith("loss")).backward()
+            optimizer.step()
+            optimizer.zero_grad(set_to_none=True)
+            run.target_updater.step()
+        return 1e3 * (time.perf_counter() - t) / n
+
+    # the run's (fused) Adam and PyTorch's default Adam, interleaved on the same loss
+    plain = make_optimizer(run.loss, lr=1e-3, fused=False)
+    fused_ms, plain_ms = [], []
+    for _ in range(4):
+        fused_ms.append(updates(run.optimizer))
+        plain_ms.append(updates(plain))
+    update_ms = sorted(fused_ms)[len(fused_ms) // 2]
+    plain_ms = sorted(plain_ms)[len(plain_ms) // 2]
+    return {"env_step": env_ms, "heuristic": heur_ms, "actor_forward": actor_ms, "sample_512": sample_ms, "sac_update_512": update_ms,
+            "sac_update_512_default_adam": plain_ms}
 
 
 def sb3(task: str, steps: int, learning_starts: int, seed: int = 0) -> dict:
@@ -142,14 +155,17 @@ def main() -> None:
     }
     prof = out["profile_ms_per_step"]
     loop_ms = 1e3 / r_ours["steps_per_s"]
-    accounted = prof["env_step"] + prof["heuristic"] + prof["actor_forward"] + prof["sample_512"] + prof["sac_update_512"]
+    parts = ("env_step", "heuristic", "actor_forward", "sample_512", "sac_update_512")
+    accounted = sum(prof[k] for k in parts)
     print(f"torchrl_sherpa SHERPA: {r_ours['steps_per_s']:.1f} env-steps/s ({loop_ms:.1f} ms/step)")
     print(f"SB3 SAC+HER:           {r_sb3['steps_per_s']:.1f} env-steps/s")
     print(f"ratio ours/SB3:        {ratio:.2f}x")
     print("profile (ms per env step at UTD 1):")
-    for k, v in prof.items():
+    for k in parts:
+        v = prof[k]
         print(f"  {k:16s} {v:7.2f}  ({100 * v / loop_ms:4.1f}% of the loop)")
     print(f"  {'other (loop)':16s} {loop_ms - accounted:7.2f}  ({100 * (loop_ms - accounted) / loop_ms:4.1f}%)")
+    print(f"  (the same update with PyTorch's default, non-fused Adam: {prof['sac_update_512_default_adam']:.2f} ms)")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))
 

@@ -16,6 +16,7 @@ from torchrl_sherpa.training import (
     make_qvalue,
     make_sac_actor,
     make_sac_loss,
+    make_optimizer,
     make_target_updater,
     train,
     validate_config,
@@ -90,6 +91,31 @@ def test_soft_update_moves_by_tau(reach_loss):
         make_target_updater(loss, "polyak")
 
 
+def test_fused_adam_is_the_default_and_matches_the_plain_update():
+    env = make_env("FetchReach-v4")
+    torch.manual_seed(0)
+    loss = make_sac_loss(make_sac_actor(env, (16,)), make_qvalue(env, (16,)))
+    fused_loss, plain_loss = loss, __import__("copy").deepcopy(loss)
+    fused, plain = make_optimizer(fused_loss), make_optimizer(plain_loss, fused=False)
+    assert fused.defaults["fused"] and not plain.defaults["fused"]
+    batch = env.rollout(20, break_when_any_done=False)
+    start = {k: v.clone() for k, v in loss.state_dict().items()}
+    for _ in range(3):
+        for lo, opt in ((fused_loss, fused), (plain_loss, plain)):
+            torch.manual_seed(1)  # the same actor samples in both
+            out = lo(batch.clone())
+            (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+    a = fused_loss.state_dict()
+    b = plain_loss.state_dict()
+    for k, v in a.items():
+        assert torch.allclose(v, b[k], atol=1e-5), k
+    assert not torch.equal(a["log_alpha"], start["log_alpha"])  # both stepped
+    critic = [k for k in a if k.startswith("qvalue_network_params")]
+    assert critic and all(not torch.equal(a[k], start[k]) for k in critic)
+
+
 @pytest.mark.parametrize(
     "override,match",
     [
@@ -100,6 +126,7 @@ def test_soft_update_moves_by_tau(reach_loss):
         ("relay.num_segments=51", "num_segments"),
         ("replay_buffer.batch_size=511", "even"),
         ("env.num_envs=3", "divisible"),
+        ("optim.fused=maybe", "optim.fused"),
     ],
 )
 def test_bad_config_is_refused_without_a_run_dir(tmp_path, override, match):

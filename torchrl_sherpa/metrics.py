@@ -50,6 +50,9 @@ def max_success(curves: Sequence[Sequence[float]]) -> float:
 def norm_scores(auc_table: Mapping[str, Mapping[str, float]]) -> dict[str, float]:
     """Norm: per task a method's AUC over the best AUC on that task, averaged over tasks.
 
+    A task a method has no AUC for counts 0 for that method (the average is over every task of
+    the table), and a task whose best AUC is 0 counts 0 for every method.
+
     Args:
         auc_table: ``{method: {task: auc}}``.
 

@@ -71,6 +71,7 @@ optim:
   hard_update_interval: 128  # gradient steps
   tau: 0.05                # soft updates only (the HER-known-good 0.05)
   on_nonfinite: raise      # raise | skip
+  fused: auto              # auto | true | false: PyTorch's fused Adam kernel (auto: where the device has it)
 
 network:
   hidden: [256, 256, 256]

@@ -99,6 +99,12 @@ class Heuristic(TensorDictModuleBase):
         in per-op overhead; one fused kernel is several times cheaper on large batches
         (``benchmarks/heuristic_cost.py``). The first call per input shape compiles (seconds;
         needs a C++ compiler on CPU). Outputs are unchanged.
+
+        All heuristics share the code object of ``_core`` (and one ``_rules`` per class), and
+        Dynamo compiles one code object at most ``torch._dynamo.config.recompile_limit`` times
+        (8) per process before it falls back to eager with its guard checks on top: compiling
+        more than 8 heuristics in one process makes the later ones slower than eager. Call
+        :func:`torch._dynamo.reset` between them (``benchmarks/heuristic_cost.py`` does).
         """
         self._compiled_core = torch.compile(self._core, **compile_kwargs)
         return self

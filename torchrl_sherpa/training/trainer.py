@@ -259,6 +259,8 @@ def validate_config(cfg: DictConfig) -> None:
         make_heuristic(cfg.env.task, cfg.heuristic.variant)  # ValueError naming tasks / variants
     if cfg.optim.target_update not in ("auto", "hard", "soft"):
         raise ValueError(f"optim.target_update={cfg.optim.target_update!r}: use auto, hard or soft.")
+    if cfg.optim.get("fused", "auto") not in ("auto", True, False):
+        raise ValueError(f"optim.fused={cfg.optim.fused!r}: use auto, true or false.")
     spec = task_spec(cfg.env.task)
     n = cfg.relay.num_segments
     if not isinstance(n, int) or n < 1 or n > spec.max_episode_steps:
@@ -350,7 +352,10 @@ def build_run(
     parts = build_method(cfg, env, heuristic, device, generator, rb_gen, fit_norms=fit_norms)
     actor, policy, loss, replay = parts.actor, parts.policy, parts.loss, parts.replay
     norm_frames = parts.norm_frames
-    optimizer = make_optimizer(parts.base_loss, lr=cfg.optim.lr, alpha_lr=cfg.optim.alpha_lr)
+    fused = cfg.optim.get("fused", "auto")
+    optimizer = make_optimizer(
+        parts.base_loss, lr=cfg.optim.lr, alpha_lr=cfg.optim.alpha_lr, fused=None if fused == "auto" else fused
+    )
     kind = cfg.optim.target_update
     target_updater = make_target_updater(
         parts.base_loss, default_target_update(cfg.method) if kind == "auto" else kind,
