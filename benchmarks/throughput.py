@@ -2,7 +2,9 @@
 
 Same settings for both: one env, UTD 1 (one gradient step per env step), batch 512, MLP 256x3,
 ``learning_starts`` warm-up excluded from the timing. Prints env-steps/s for each, the ratio,
-and a profile of where our loop's time goes (env step, heuristic, sampling, update).
+where our loop's time goes (timed inside the loop: replay routing, sampling, loss + backward +
+Adam, target update, and the rest: collector and Trainer bookkeeping), and the cost of the
+components alone (env step, heuristic, actor forward, sampling, update with fused and default Adam).
 
     python benchmarks/throughput.py --task FetchPush-v4 --steps 1500
 
@@ -25,8 +27,33 @@ import tempfile
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, seed: int = 0) -> dict:
+def _timed(cls, name: str, acc: dict, key: str, on: dict):
+    """Patches ``cls.name`` to add its wall time to ``acc[key]`` while ``on["on"]``."""
+    fn = getattr(cls, name)
+
+    def wrapper(*args, **kwargs):
+        if not on["on"]:
+            return fn(*args, **kwargs)
+        t = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            acc[key] = acc.get(key, 0.0) + time.perf_counter() - t
+
+    setattr(cls, name, wrapper)
+    return fn
+
+
+def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, seed: int = 0, overrides=()) -> dict:
+    """Our loop's env-steps/s after ``learning_starts``, and where its time went *inside* the loop
+    (replay routing, balanced sampling, loss + backward + Adam, target update; the rest is the
+    collector — env, relay, actor, heuristic — and the Trainer's own bookkeeping)."""
+    from torchrl.objectives import HardUpdate
+    from torchrl.objectives.utils import TargetNetUpdater
+
+    from torchrl_sherpa.replay import SourceSplitReplayBuffer
     from torchrl_sherpa.training import build_run
+    from torchrl_sherpa.training.trainer import GuardedOptimizationStepper
 
     with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
         cfg = compose(
@@ -35,27 +62,43 @@ def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, see
                 f"env.task={task}", f"seed={seed}", f"collector.total_frames={learning_starts + steps}",
                 f"collector.learning_starts={learning_starts}", f"collector.frames_per_batch={frames_per_batch}",
                 "eval.every_frames=100000000", "eval.episodes=1", "eval.num_envs=1",
-                "checkpoint.every_frames=0", "logger.backend=none", "progress_bar=false",
+                "checkpoint.every_frames=0", "logger.backend=none", "progress_bar=false", *overrides,
             ],
         )
-    run = build_run(cfg, tempfile.mkdtemp())
-    marks = {}
+    acc: dict = {}
+    on = {"on": False}
+    patched = [
+        (SourceSplitReplayBuffer, "extend", _timed(SourceSplitReplayBuffer, "extend", acc, "replay_extend", on)),
+        (SourceSplitReplayBuffer, "_trainer_sample", _timed(SourceSplitReplayBuffer, "_trainer_sample", acc, "sample_512", on)),
+        (GuardedOptimizationStepper, "step", _timed(GuardedOptimizationStepper, "step", acc, "loss_backward_adam", on)),
+        (HardUpdate, "step", _timed(HardUpdate, "step", acc, "target_update", on)),
+        (TargetNetUpdater, "step", _timed(TargetNetUpdater, "step", acc, "target_update", on)),
+    ]
+    try:
+        run = build_run(cfg, tempfile.mkdtemp())
+        marks = {}
 
-    def mark():
-        f = run.trainer.collected_frames
-        if "t0" not in marks and f >= learning_starts:
-            marks["t0"], marks["f0"] = time.perf_counter(), f
-        marks["t1"], marks["f1"] = time.perf_counter(), f
+        def mark():
+            f = run.trainer.collected_frames
+            if "t0" not in marks and f >= learning_starts:
+                marks["t0"], marks["f0"] = time.perf_counter(), f
+                on["on"] = True
+            marks["t1"], marks["f1"] = time.perf_counter(), f
 
-    run.trainer.register_op("post_steps", mark)
-    run.trainer.train()
-    rate = (marks["f1"] - marks["f0"]) / (marks["t1"] - marks["t0"])
-    prof = profile(run, task)
-    return {"steps_per_s": rate, "profile_ms_per_step": prof}
+        run.trainer.register_op("post_steps", mark)
+        run.trainer.train()
+    finally:
+        for cls, name, fn in reversed(patched):
+            setattr(cls, name, fn)
+    frames = marks["f1"] - marks["f0"]
+    wall = marks["t1"] - marks["t0"]
+    in_loop = {k: 1e3 * v / frames for k, v in acc.items()}
+    in_loop["collector_and_rest"] = 1e3 * wall / frames - sum(in_loop.values())
+    return {"steps_per_s": frames / wall, "in_loop_ms_per_step": in_loop, "run": run}
 
 
 def profile(run, task: str, n: int = 200) -> dict:
-    """Per-component cost, in ms per env step at UTD 1."""
+    """Each component alone, in ms per call (one env state; a batch of 512 for sampling and update)."""
     from torchrl_sherpa.envs import make_env
 
     env = make_env(task, seed=1)
@@ -69,7 +112,7 @@ def profile(run, task: str, n: int = 200) -> dict:
     env_ms = 1e3 * (time.perf_counter() - t) / n
     batch = run.replay.sample()
     h = run.heuristic
-    one = batch[:1].select(*h.in_keys)
+    one = td.select(*h.in_keys)  # one env's state, as the collector hands it to the policy
     t = time.perf_counter()
     for _ in range(n):
         h(one.copy())
@@ -78,7 +121,7 @@ def profile(run, task: str, n: int = 200) -> dict:
     t = time.perf_counter()
     with torch.no_grad():
         for _ in range(n):
-            actor(batch[:1].select(*actor.in_keys).copy())
+            actor(td.select(*actor.in_keys).copy())
     actor_ms = 1e3 * (time.perf_counter() - t) / n
     t = time.perf_counter()
     for _ in range(50):
@@ -145,27 +188,25 @@ def main() -> None:
     p.add_argument("--json", default=None, help="also write the figures here")
     a = p.parse_args()
     r_ours = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch)
+    prof = profile(r_ours.pop("run"), a.task)
     r_sb3 = sb3(a.task, a.steps, a.learning_starts)
     ratio = r_ours["steps_per_s"] / r_sb3["steps_per_s"]
     out = {
         "task": a.task, "steps": a.steps, "machine": f"{platform.processor() or platform.machine()}, "
         f"{torch.get_num_threads()} torch threads", "torch": torch.__version__,
         "ours_steps_per_s": r_ours["steps_per_s"], "sb3_steps_per_s": r_sb3["steps_per_s"], "ratio": ratio,
-        "profile_ms_per_step": r_ours["profile_ms_per_step"],
+        "in_loop_ms_per_step": r_ours["in_loop_ms_per_step"], "isolated_ms": prof,
     }
-    prof = out["profile_ms_per_step"]
     loop_ms = 1e3 / r_ours["steps_per_s"]
-    parts = ("env_step", "heuristic", "actor_forward", "sample_512", "sac_update_512")
-    accounted = sum(prof[k] for k in parts)
     print(f"torchrl_sherpa SHERPA: {r_ours['steps_per_s']:.1f} env-steps/s ({loop_ms:.1f} ms/step)")
     print(f"SB3 SAC+HER:           {r_sb3['steps_per_s']:.1f} env-steps/s")
     print(f"ratio ours/SB3:        {ratio:.2f}x")
-    print("profile (ms per env step at UTD 1):")
-    for k in parts:
-        v = prof[k]
-        print(f"  {k:16s} {v:7.2f}  ({100 * v / loop_ms:4.1f}% of the loop)")
-    print(f"  {'other (loop)':16s} {loop_ms - accounted:7.2f}  ({100 * (loop_ms - accounted) / loop_ms:4.1f}%)")
-    print(f"  (the same update with PyTorch's default, non-fused Adam: {prof['sac_update_512_default_adam']:.2f} ms)")
+    print("inside our loop (ms per env step at UTD 1):")
+    for k, v in r_ours["in_loop_ms_per_step"].items():
+        print(f"  {k:20s} {v:7.2f}  ({100 * v / loop_ms:4.1f}%)")
+    print("components alone (ms per call):")
+    for k, v in prof.items():
+        print(f"  {k:28s} {v:7.2f}")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))
 

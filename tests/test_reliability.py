@@ -146,7 +146,7 @@ def test_checkpoint_with_an_empty_buffer_round_trips(tmp_path):
     again = build_run(cfg, tmp_path, start_frames=200)
     restore_run(again, path)
     assert len(again.replay.heuristic_buffer) == 0
-    torch.testing.assert_close(again.replay.actor_buffer[:]["observation"], run.replay.actor_buffer[:]["observation"])
+    torch.testing.assert_close(again.replay.actor_buffer[:]["observation_goal"], run.replay.actor_buffer[:]["observation_goal"])
 
 
 def test_resumed_run_evaluates_on_the_same_frames(tmp_path):

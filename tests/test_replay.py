@@ -123,3 +123,40 @@ def test_state_dict_roundtrip():
     rb2.extend(batch_of([0]))
     rb2.load_state_dict(rb.state_dict())
     assert len(rb2.heuristic_buffer) == 2 and len(rb2.actor_buffer) == 1 and rb2.routed_frames == 3
+
+
+def stored(td):
+    """The entries a buffer holds, less the ``"index"`` TorchRL's buffer writes itself."""
+    return set(td.keys(True, True)) - {"index"}
+
+
+def test_stored_keys_are_the_loss_keys_plus_the_source():
+    rb = make_rb(keys=["obs", ("next", "obs")])
+    td = batch_of([1, 0, 1, 0])
+    td["extra"] = torch.zeros(4, 5)
+    td["next", "obs"] = td["obs"] + 1
+    td["next", "junk"] = torch.zeros(4, 2)
+    rb.extend(td)
+    for buf in (rb.heuristic_buffer, rb.actor_buffer):
+        assert stored(buf[:]) == {"obs", ("next", "obs"), "relay_source"}
+    assert stored(rb.sample(4)) == {"obs", ("next", "obs"), "relay_source"}
+    with pytest.raises(KeyError, match="lacks"):
+        make_rb(keys=["obs", "action"]).extend(td)
+
+
+def test_the_recipe_stores_what_the_loss_reads(tmp_path):
+    from test_training import TINY, cfg_with
+
+    from torchrl_sherpa.training import build_run
+
+    run = build_run(cfg_with(*TINY, "collector.total_frames=120"), tmp_path / "loss")
+    run.trainer.train()
+    want = {k if isinstance(k, str) else tuple(k) for k in run.loss.in_keys} | {"relay_source"}
+    for buf in run.replay.buffers().values():
+        assert stored(buf[:]) == want
+    assert len(want) == 7
+    run_all = build_run(cfg_with(*TINY, "collector.total_frames=120", "replay_buffer.store=all"), tmp_path / "all")
+    run_all.trainer.train()
+    assert len(stored(run_all.replay.actor_buffer[:])) > 20
+    with pytest.raises(ValueError, match="replay_buffer.store"):
+        build_run(cfg_with(*TINY, "replay_buffer.store=some"), tmp_path / "bad")

@@ -207,7 +207,8 @@ def test_sherpa_learns_fetch_reach_within_5000_steps(tmp_path):
 
 def test_phase_reward_and_user_heuristic_runs(tmp_path):
     src = f"{ROOT}/examples/llm_reach_heuristic.py:LLMReachHeuristic"
-    cfg = cfg_with(*TINY, "phase_reward=true", f"heuristic.source={src}")
+    # store=all: keep the phase bonus entry in the buffers (by default they keep what the loss reads)
+    cfg = cfg_with(*TINY, "phase_reward=true", f"heuristic.source={src}", "replay_buffer.store=all")
     from torchrl_sherpa.training import build_run
 
     run = build_run(cfg, tmp_path)

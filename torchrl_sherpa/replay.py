@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import NestedKey, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 
@@ -66,6 +66,10 @@ class SourceSplitReplayBuffer:
         init_random_frames: frames of the collector's random warm-up to route to D_RL.
         learning_starts: stored transitions (both buffers together) before the first sample
             the Trainer hook hands out.
+        keys: the entries to store (``source_key`` is always kept); ``None`` stores every
+            entry of the collected batch. The recipe stores what the loss reads
+            (``loss.in_keys``): 7 of the ~32 entries of a Fetch transition, which halves the
+            cost of :meth:`sample` and the buffers' memory.
 
     Examples:
         >>> import torch
@@ -89,6 +93,7 @@ class SourceSplitReplayBuffer:
         source_key="relay_source",
         init_random_frames: int = 0,
         learning_starts: int = 0,
+        keys: Sequence[NestedKey] | None = None,
     ) -> None:
         self.heuristic_buffer = heuristic_buffer
         self.actor_buffer = actor_buffer
@@ -97,6 +102,7 @@ class SourceSplitReplayBuffer:
         self.init_random_frames = int(init_random_frames)
         self.learning_starts = int(learning_starts)
         self.routed_frames = 0
+        self.keys = None if keys is None else list(dict.fromkeys([*keys, source_key]))
 
     @staticmethod
     def _check_batch_size(batch_size: int) -> int:
@@ -136,6 +142,11 @@ class SourceSplitReplayBuffer:
             source = torch.full((n, 1), ACTOR, dtype=torch.int64)
         source = source.reshape(n, -1)[:, :1].to(torch.int64).cpu()
         source = torch.where(random_rows.unsqueeze(-1), torch.full_like(source, ACTOR), source)
+        if self.keys is not None:
+            missing = [k for k in self.keys if k != self.source_key and k not in flat.keys(True)]
+            if missing:
+                raise KeyError(f"Collected data lacks {missing}, which the replay buffers are to store.")
+            flat = flat.select(*self.keys, strict=False)
         flat = flat.clone(False)
         flat.set(self.source_key, source.to(flat.device) if flat.device is not None else source)
         is_h = (source == HEURISTIC).squeeze(-1)

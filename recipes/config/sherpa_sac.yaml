@@ -59,6 +59,7 @@ collector:
 replay_buffer:
   size: 1_000_000
   batch_size: 512
+  store: loss   # loss: keep only what the loss reads (+ relay_source) | all: every collected entry (D_H / D_RL only)
 
 optim:
   lr: 1.0e-3

@@ -179,8 +179,10 @@ def build_method(
 
     if method in SOURCE_SPLIT_METHODS:
         d_h, d_rl = make_source_buffers(cfg.replay_buffer.size, generator=rb_generator)
+        store = cfg.replay_buffer.get("store", "loss")
         replay = SourceSplitReplayBuffer(
-            d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts
+            d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts,
+            keys=list(base_loss.in_keys) if store == "loss" else None,
         )
     else:
         replay = _her_replay(cfg, rb_generator)
@@ -207,6 +209,10 @@ def validate_method_config(cfg: DictConfig) -> None:
     method = cfg.method
     if method in SOURCE_SPLIT_METHODS:
         SourceSplitReplayBuffer._check_batch_size(cfg.replay_buffer.batch_size)
+        if cfg.replay_buffer.get("store", "loss") not in ("loss", "all"):
+            raise ValueError(
+                f"replay_buffer.store={cfg.replay_buffer.store!r}: use loss (what the loss reads) or all."
+            )
     if method in ("rlingua", "sac_her", "td3_her"):
         ratio = float(cfg.her.ratio)
         if not 0.0 <= ratio <= 1.0:
