@@ -28,10 +28,11 @@ def main(cfg: DictConfig) -> None:
     except TrainingInterrupted as stop:
         print(stop, file=sys.stderr)
         sys.exit(130)
+    h = summary.get("heuristic_success")
     print(
         f"{summary['method']} on {summary['task']} (seed {summary['seed']}): "
         f"max success {summary['max_success']:.1f}%, AUC {summary['auc']:.1f}%, "
-        f"heuristic {summary['heuristic_success']}% after {summary['total_frames']} frames"
+        f"heuristic {'n/a' if h is None else f'{h:.1f}%'} after {summary['total_frames']} frames"
     )
     print(f"run directory: {summary['run_dir']}")
 
