@@ -166,9 +166,10 @@ _TORCHRL_GYM_KWARGS = ("from_pixels", "pixels_only", "frame_skip", "categorical_
 
 
 def make_gym_env(task: str, device: str | torch.device = "cpu", **gym_kwargs) -> EnvBase:
-    """Builds one untransformed :class:`~torchrl.envs.GymEnv` for ``task`` with the success reader.
+    """Builds one untransformed TorchRL gym env for ``task`` with the success reader.
 
-    Panda tasks go through :class:`SeedChain`, so a seeded env replays the same episodes.
+    A :class:`~torchrl.envs.GymEnv`; for Panda tasks a :class:`~torchrl.envs.GymWrapper` around
+    :class:`SeedChain`, so a seeded env replays the same episodes.
 
     Examples:
         >>> env = make_gym_env("FetchReach-v4")
