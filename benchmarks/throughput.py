@@ -48,7 +48,6 @@ def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, see
     """Our loop's env-steps/s after ``learning_starts``, and where its time went *inside* the loop
     (replay routing, balanced sampling, loss + backward + Adam, target update; the rest is the
     collector — env, relay, actor, heuristic — and the Trainer's own bookkeeping)."""
-    from torchrl.objectives import HardUpdate
     from torchrl.objectives.utils import TargetNetUpdater
 
     from torchrl_sherpa.replay import SourceSplitReplayBuffer
@@ -71,7 +70,7 @@ def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, see
         (SourceSplitReplayBuffer, "extend", _timed(SourceSplitReplayBuffer, "extend", acc, "replay_extend", on)),
         (SourceSplitReplayBuffer, "_trainer_sample", _timed(SourceSplitReplayBuffer, "_trainer_sample", acc, "sample_512", on)),
         (GuardedOptimizationStepper, "step", _timed(GuardedOptimizationStepper, "step", acc, "loss_backward_adam", on)),
-        (HardUpdate, "step", _timed(HardUpdate, "step", acc, "target_update", on)),
+        # HardUpdate.step and SoftUpdate's (inherited) step both run TargetNetUpdater.step
         (TargetNetUpdater, "step", _timed(TargetNetUpdater, "step", acc, "target_update", on)),
     ]
     try:

@@ -1,5 +1,6 @@
 """Loss, target updates, NaN guard, config validation and short real runs of the recipe."""
 
+import copy
 import json
 import os
 import subprocess
@@ -95,7 +96,7 @@ def test_fused_adam_is_the_default_and_matches_the_plain_update():
     env = make_env("FetchReach-v4")
     torch.manual_seed(0)
     loss = make_sac_loss(make_sac_actor(env, (16,)), make_qvalue(env, (16,)))
-    fused_loss, plain_loss = loss, __import__("copy").deepcopy(loss)
+    fused_loss, plain_loss = loss, copy.deepcopy(loss)
     fused, plain = make_optimizer(fused_loss), make_optimizer(plain_loss, fused=False)
     assert fused.defaults["fused"] and not plain.defaults["fused"]
     batch = env.rollout(20, break_when_any_done=False)

@@ -146,8 +146,9 @@ class SourceSplitReplayBuffer:
             missing = [k for k in self.keys if k != self.source_key and k not in flat.keys(True)]
             if missing:
                 raise KeyError(f"Collected data lacks {missing}, which the replay buffers are to store.")
-            flat = flat.select(*self.keys, strict=False)
-        flat = flat.clone(False)
+            flat = flat.select(*self.keys, strict=False)  # a new tensordict: safe to set on
+        else:
+            flat = flat.clone(False)
         flat.set(self.source_key, source.to(flat.device) if flat.device is not None else source)
         is_h = (source == HEURISTIC).squeeze(-1)
         if bool(is_h.any()):

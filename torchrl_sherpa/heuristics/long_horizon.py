@@ -44,9 +44,6 @@ class _ChainedPickPlace(RuleHeuristic):
     Default condition set: the flags ``_rules`` returns after the move and the grip, in order.
     """
 
-    def _conditions_of(self, rules, observation, goal):
-        return exclusive([x.squeeze(-1) for x in rules[2:]])
-
     action_dim = 4
 
     def __init__(
@@ -98,6 +95,9 @@ class _ChainedPickPlace(RuleHeuristic):
         """Once the task is done: stay put with the gripper open."""
         return torch.where(done, torch.zeros_like(move), move), torch.where(done, torch.ones_like(grip), grip)
 
+    def _conditions_of(self, rules, observation, goal):
+        return exclusive([x.squeeze(-1) for x in rules[2:]])
+
 
 class FetchStackHeuristic(_ChainedPickPlace):
     """FetchStack-v0: block A to its table target, release and rise, then block B on top of it.
@@ -142,7 +142,6 @@ class FetchStackHeuristic(_ChainedPickPlace):
         grip = torch.where(stage2, gr2, gr1)
         move, grip = self._hold(move, grip, stacked & ~grasped2)
         return move, grip, grasped1, released, grasped2 & released, stacked
-
 
 
 class FetchCleanHeuristic(_ChainedPickPlace):
@@ -272,4 +271,3 @@ class FetchBoxPlaceHeuristic(_ChainedPickPlace):
         grip = torch.where(stage2, g2, g1)
         move, grip = self._hold(move, grip, in_box)
         return move, grip, handle_grasped & ~lid_off, released, block_grasped & released, in_box
-
