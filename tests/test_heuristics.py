@@ -1,11 +1,14 @@
 """Heuristics: batched tensor code, condition sets, and success floors on the real envs."""
 
+import doctest
+import importlib
+
 import pytest
 import torch
 from tensordict import TensorDict
 
 from torchrl_sherpa.envs import make_env
-from torchrl_sherpa.heuristics import HEURISTICS, exclusive, make_heuristic
+from torchrl_sherpa.heuristics import HEURISTICS, Heuristic, coords, exclusive, make_heuristic
 from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
 
 # floors a little below the rates measured on the same seeded episodes (docs/heuristics.md:
@@ -66,6 +69,33 @@ def test_exclusive_keeps_latest_stage():
     c3 = torch.tensor([False, False, True, False])
     out = exclusive([c1, c2, c3])
     assert out.tolist() == [[True, False, False], [False, True, False], [False, False, True], [False, False, False]]
+
+
+def test_coords_match_the_tensor_ops():
+    """The per-coordinate helpers compute what the ``[*B, 3]`` tensor ops compute."""
+    g = torch.Generator().manual_seed(0)
+    a, b = torch.randn(50, 3, generator=g), torch.randn(50, 3, generator=g)
+    pa, pb = coords.cols(a, 0, 3), coords.cols(b, 0, 3)
+    torch.testing.assert_close(coords.norm(pa), a.norm(dim=-1))
+    torch.testing.assert_close(coords.dot(pa, pb), (a * b).sum(-1))
+    torch.testing.assert_close(coords.stack(coords.add(pa, pb)), a + b)
+    torch.testing.assert_close(coords.stack(coords.sub(pa, pb)), a - b)
+    torch.testing.assert_close(coords.stack(coords.div(coords.scale(pa, 3.0), 2.0)), a * 3.0 / 2.0)
+    torch.testing.assert_close(coords.stack(coords.clamp(pa, -0.5, 0.5)), a.clamp(-0.5, 0.5))
+    cond = a[:, 0] > 0
+    torch.testing.assert_close(coords.stack(coords.where(cond, pa, pb)), torch.where(cond[:, None], a, b))
+    raw = [torch.rand(200, generator=g) < 0.4 for _ in range(4)]
+    parts = coords.exclusive_parts(raw)
+    assert torch.equal(torch.stack(parts, -1), exclusive(raw))
+    assert torch.equal(coords.phase_of(parts), Heuristic.phase_index(exclusive(raw)))
+    assert coords.phase_of([torch.tensor(False)]).tolist() == [-1]  # unbatched
+
+
+@pytest.mark.parametrize("module", ["base", "coords", "strategies", "long_horizon", "registry"])
+def test_docstring_examples(module):
+    mod = importlib.import_module(f"torchrl_sherpa.heuristics.{module}")
+    result = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0, result
 
 
 def test_unknown_task_and_variant():

@@ -7,7 +7,8 @@ Examples:
     ('above_prepush_point', 'aligned_behind_block', 'block_at_goal')
 """
 
-from torchrl_sherpa.heuristics.base import Heuristic, exclusive, move_towards
+from torchrl_sherpa.heuristics import coords
+from torchrl_sherpa.heuristics.base import Heuristic, RuleHeuristic, exclusive, move_towards
 from torchrl_sherpa.heuristics.long_horizon import FetchBoxPlaceHeuristic, FetchCleanHeuristic, FetchStackHeuristic
 from torchrl_sherpa.heuristics.loading import HeuristicValidationError, load_heuristic, validate_heuristic
 from torchrl_sherpa.heuristics.registry import HEURISTICS, VARIANTS, make_heuristic
@@ -30,8 +31,10 @@ __all__ = [
     "PickAndPlaceHeuristic",
     "PushHeuristic",
     "ReachHeuristic",
+    "RuleHeuristic",
     "SlideHeuristic",
     "StackHeuristic",
+    "coords",
     "exclusive",
     "load_heuristic",
     "validate_heuristic",

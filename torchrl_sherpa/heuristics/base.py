@@ -16,6 +16,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from torchrl_sherpa.heuristics.coords import phase_of
+
 __all__ = ["Heuristic", "RuleHeuristic", "move_towards", "exclusive"]
 
 
@@ -98,14 +100,24 @@ class Heuristic(TensorDictModuleBase):
         The rules are dozens of small element-wise ops, so eager PyTorch spends most of a call
         in per-op overhead; one fused kernel is several times cheaper on large batches
         (``benchmarks/heuristic_cost.py``). The first call per input shape compiles (seconds;
-        needs a C++ compiler on CPU). Outputs are unchanged.
+        needs a C++ compiler on CPU). Outputs are unchanged. On CPU the kernel is one vectorized
+        loop over the batch (the built-in rules are per coordinate, :mod:`~torchrl_sherpa.heuristics.coords`):
+        unless ``mode`` is given, ``options`` gets ``cpp.enable_tiling_heuristics=False``, because
+        Inductor's heuristic would otherwise keep a loop with more than 35 strided loads (every
+        column read from the ``[B, D]`` observation is one) scalar.
 
-        All heuristics share the code object of ``_core`` (and one ``_rules`` per class), and
+        All heuristics share the code object of ``_core`` (and one ``_step`` per class), and
         Dynamo compiles one code object at most ``torch._dynamo.config.recompile_limit`` times
         (8) per process before it falls back to eager with its guard checks on top: compiling
         more than 8 heuristics in one process makes the later ones slower than eager. Call
         :func:`torch._dynamo.reset` between them (``benchmarks/heuristic_cost.py`` does).
         """
+        if "mode" not in compile_kwargs:
+            # the rules read a few strided columns per coordinate; Inductor's CPU heuristic gives
+            # up SIMD past 35 such loads, though the vectorized loop is still ~2x faster here
+            options = dict(compile_kwargs.pop("options", None) or {})
+            options.setdefault("cpp.enable_tiling_heuristics", False)
+            compile_kwargs["options"] = options
         self._compiled_core = torch.compile(self._core, **compile_kwargs)
         return self
 
@@ -163,27 +175,44 @@ class Heuristic(TensorDictModuleBase):
 
 
 class RuleHeuristic(Heuristic):
-    """A heuristic whose step rules give the move, the grip and the milestone flags together.
+    """A heuristic whose rules are written per coordinate and give the action and the conditions together.
 
-    Subclasses implement ``_rules(observation, goal) -> (move, grip, *flags)`` and
-    ``_conditions_of(rules, observation, goal)`` (the condition set from those flags);
-    :meth:`act_and_conditions` evaluates the rules once per call, where :meth:`conditions`
-    followed by :meth:`act` would evaluate them twice.
+    Subclasses implement ``_step(observation, goal) -> (action, conditions)``: the action as a list
+    of ``action_dim`` tensors ``[*B]`` (one per action component) and the K mutually exclusive
+    conditions as a list of bool tensors ``[*B]`` (:func:`~torchrl_sherpa.heuristics.coords.exclusive_parts`).
+    Positions are handled with :mod:`torchrl_sherpa.heuristics.coords` (one ``[*B]`` tensor per
+    coordinate), which a fused kernel (:meth:`compile_core`) runs as one vectorized loop over the
+    batch. The rules are evaluated once per call; :meth:`conditions` and :meth:`act` stack them.
+
+    Examples:
+        >>> from torchrl_sherpa.heuristics import coords
+        >>> class GoUp(RuleHeuristic):
+        ...     condition_names = ("high",)
+        ...     action_dim = 3
+        ...     def _step(self, observation, goal):
+        ...         z = observation[..., 2]
+        ...         zero = torch.zeros_like(z)
+        ...         return [zero, zero, torch.ones_like(z)], coords.exclusive_parts([z > 1.0])
+        >>> from tensordict import TensorDict
+        >>> GoUp()(TensorDict({"observation": torch.zeros(2, 3), "desired_goal": torch.zeros(2, 3)}, [2]))["action"]
+        tensor([[0., 0., 1.],
+                [0., 0., 1.]])
     """
 
-    def _rules(self, observation: torch.Tensor, goal: torch.Tensor) -> tuple:
-        raise NotImplementedError(f"{type(self).__name__} must implement _rules()")
+    def _step(self, observation: torch.Tensor, goal: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        raise NotImplementedError(f"{type(self).__name__} must implement _step()")
 
-    def _conditions_of(self, rules: tuple, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError(f"{type(self).__name__} must implement _conditions_of()")
-
-    def conditions(self, observation, goal):
-        return self._conditions_of(self._rules(observation, goal), observation, goal)
-
-    def act(self, observation, goal, conditions):
-        move, grip = self._rules(observation, goal)[:2]
-        return torch.cat([move, grip], -1)
+    def _core(self, obs: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        action, conditions = self._step(obs, goal)
+        return torch.stack(action, -1).clamp(-1.0, 1.0), phase_of(conditions)
 
     def act_and_conditions(self, observation, goal):
-        rules = self._rules(observation, goal)
-        return torch.cat([rules[0], rules[1]], -1), self._conditions_of(rules, observation, goal)
+        action, conditions = self._step(observation, goal)
+        return torch.stack(action, -1), torch.stack(conditions, -1)
+
+    def conditions(self, observation, goal):
+        return self.act_and_conditions(observation, goal)[1]
+
+    def act(self, observation, goal, conditions=None):
+        """The action; the rules derive the conditions themselves, so ``conditions`` is unused."""
+        return self.act_and_conditions(observation, goal)[0]

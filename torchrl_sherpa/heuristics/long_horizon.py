@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import torch
 
-from torchrl_sherpa.heuristics.base import RuleHeuristic, exclusive
-from torchrl_sherpa.heuristics.strategies import _pick_place_rules
+from torchrl_sherpa.heuristics import coords as C
+from torchrl_sherpa.heuristics.base import RuleHeuristic
+from torchrl_sherpa.heuristics.strategies import _pick_place_rules, width_of
 
 __all__ = ["FetchStackHeuristic", "FetchCleanHeuristic", "FetchBoxPlaceHeuristic"]
 
@@ -29,20 +30,27 @@ _TABLE_Z = 0.4
 _BLOCK_HALF = 0.025
 
 
-def _carry_waypoint(obj: torch.Tensor, target: torch.Tensor, lift_z: torch.Tensor, xy_tol: float) -> torch.Tensor:
+def _carry_waypoint(obj: C.Point, target: C.Point, lift_z: torch.Tensor, xy_tol: float) -> C.Point:
     """Where to carry a grasped ``obj``: up in place to ``lift_z``, over ``target``, then down."""
-    far = (obj[..., :2] - target[..., :2]).norm(dim=-1, keepdim=True) > xy_tol
-    low = obj[..., 2:3] < lift_z - 0.02
-    up = torch.cat([obj[..., :2], lift_z], -1)
-    over = torch.cat([target[..., :2], lift_z], -1)
-    return torch.where(far & low, up, torch.where(far, over, target))
+    far = C.norm(C.sub(obj[:2], target[:2])) > xy_tol
+    low = obj[2] < lift_z - 0.02
+    up = (*obj[:2], lift_z)
+    over = (*target[:2], lift_z)
+    return C.where(far & low, up, C.where(far, over, target))
+
+
+def _within(p: C.Point, centre: C.Point, half: tuple[float, ...]) -> torch.Tensor:
+    """Whether ``p`` lies inside the box ``centre ± half`` (strictly), ``[*B]``."""
+    inside = None
+    for x, c, h in zip(p, centre, half):
+        ok = (x - c).abs() < h
+        inside = ok if inside is None else inside & ok
+    return inside
 
 
 class _ChainedPickPlace(RuleHeuristic):
-    """Shared knobs and one pick-carry-release step towards a final target.
-
-    Default condition set: the flags ``_rules`` returns after the move and the grip, in order.
-    """
+    """Shared knobs and one pick-carry-release step towards a final target (points of
+    :mod:`~torchrl_sherpa.heuristics.coords`)."""
 
     action_dim = 4
 
@@ -68,9 +76,7 @@ class _ChainedPickPlace(RuleHeuristic):
         self.gain, self.max_speed, self.place_tol, self.lift, self.xy_tol = gain, max_speed, place_tol, lift, xy_tol
 
     def _robot(self, observation):
-        ee = observation[..., self.ee_slice[0] : self.ee_slice[1]]
-        width = observation[..., self.width_slice[0] : self.width_slice[1]].sum(-1, keepdim=True)
-        return ee, width
+        return C.cols(observation, *self.ee_slice), width_of(observation, self.width_slice)
 
     def _pick_place(self, ee, width, obj, final, lift_z, block=None):
         """(move, grip, grasped, placed) for carrying ``obj`` to ``final`` and letting go there."""
@@ -79,24 +85,22 @@ class _ChainedPickPlace(RuleHeuristic):
             ee, width, obj, target, block=self.block if block is None else block, hover=self.hover,
             align_tol=self.align_tol, grasp_tol=self.grasp_tol, gain=self.gain, max_speed=self.max_speed,
         )
-        placed = (obj - final).norm(dim=-1, keepdim=True) < self.place_tol
-        rise = torch.zeros_like(move)
-        rise[..., 2] = self.max_speed
+        placed = C.norm(C.sub(obj, final)) < self.place_tol
+        zero = torch.zeros_like(grip)
+        rise = (zero, zero, C.const(grip, self.max_speed))
         # low and away from the object, not holding it: straight up first (never sweep sideways
         # through blocks that were just placed)
-        low_far = ~c["grasped"] & ((obj[..., :2] - ee[..., :2]).norm(dim=-1, keepdim=True) > 0.03) & (
-            ee[..., 2:3] < obj[..., 2:3] + 2 * self.hover - 0.015
+        low_far = ~c["grasped"] & (C.norm(C.sub(obj[:2], ee[:2])) > 0.03) & (
+            ee[2] < obj[2] + 2 * self.hover - 0.015
         )
-        move = torch.where(placed | low_far, rise, move)
-        grip = torch.where(placed | low_far, torch.ones_like(grip), grip)
+        move = C.where(placed | low_far, rise, move)
+        grip = torch.where(placed | low_far, 1.0, grip)
         return move, grip, c["grasped"], placed
 
     def _hold(self, move, grip, done):
         """Once the task is done: stay put with the gripper open."""
-        return torch.where(done, torch.zeros_like(move), move), torch.where(done, torch.ones_like(grip), grip)
-
-    def _conditions_of(self, rules, observation, goal):
-        return exclusive([x.squeeze(-1) for x in rules[2:]])
+        zero = torch.zeros_like(grip)
+        return C.where(done, (zero,) * 3, move), torch.where(done, 1.0, grip)
 
 
 class FetchStackHeuristic(_ChainedPickPlace):
@@ -125,23 +129,20 @@ class FetchStackHeuristic(_ChainedPickPlace):
         super().__init__(**kwargs)
         self.obj1_slice, self.obj2_slice, self.goal_tol = obj1_slice, obj2_slice, goal_tol
 
-    def _rules(self, observation, goal):
+    def _step(self, observation, goal):
         ee, width = self._robot(observation)
-        o1 = observation[..., self.obj1_slice[0] : self.obj1_slice[1]]
-        o2 = observation[..., self.obj2_slice[0] : self.obj2_slice[1]]
-        g1, g2 = goal[..., :3], goal[..., 3:6]
-        drop = g1.new_tensor([0.0, 0.0, 0.005])
-        lift = g1.new_tensor([self.lift])
-        m1, gr1, grasped1, _ = self._pick_place(ee, width, o1, g1 + drop, g1[..., 2:3] + lift)
-        m2, gr2, grasped2, _ = self._pick_place(ee, width, o2, g2 + drop, g2[..., 2:3] + lift)
-        on_goal1 = (o1 - g1).norm(dim=-1, keepdim=True) < self.place_tol + 0.01
-        released = on_goal1 & ((o1 - ee).norm(dim=-1, keepdim=True) > 0.03)
+        o1, o2 = C.cols(observation, *self.obj1_slice), C.cols(observation, *self.obj2_slice)
+        g1, g2 = C.cols(goal, 0, 3), C.cols(goal, 3, 6)
+        m1, gr1, grasped1, _ = self._pick_place(ee, width, o1, (*g1[:2], g1[2] + 0.005), g1[2] + self.lift)
+        m2, gr2, grasped2, _ = self._pick_place(ee, width, o2, (*g2[:2], g2[2] + 0.005), g2[2] + self.lift)
+        on_goal1 = C.norm(C.sub(o1, g1)) < self.place_tol + 0.01
+        released = on_goal1 & (C.norm(C.sub(o1, ee)) > 0.03)
         stage2 = released | grasped2
-        stacked = ((o1 - g1).norm(dim=-1, keepdim=True) < self.goal_tol) & ((o2 - g2).norm(dim=-1, keepdim=True) < self.goal_tol)
-        move = torch.where(stage2, m2, m1)
+        stacked = (C.norm(C.sub(o1, g1)) < self.goal_tol) & (C.norm(C.sub(o2, g2)) < self.goal_tol)
+        move = C.where(stage2, m2, m1)
         grip = torch.where(stage2, gr2, gr1)
         move, grip = self._hold(move, grip, stacked & ~grasped2)
-        return move, grip, grasped1, released, grasped2 & released, stacked
+        return [*move, grip], C.exclusive_parts([grasped1, released, grasped2 & released, stacked])
 
 
 class FetchCleanHeuristic(_ChainedPickPlace):
@@ -175,39 +176,29 @@ class FetchCleanHeuristic(_ChainedPickPlace):
         self.zone_half = tuple(zone_half)
         self.slot_dx = tuple(slot_dx)
 
-    def _blocks(self, observation):
-        return [observation[..., 10 + 15 * i : 13 + 15 * i] for i in range(3)]
-
-    def _in_zone(self, observation, goal):
-        centre = goal[..., :3]
-        half = centre.new_tensor(self.zone_half)
-        return torch.stack([((o - centre).abs() < half).all(-1) for o in self._blocks(observation)], -1)  # [*B, 3]
-
-    def _rules(self, observation, goal):
+    def _step(self, observation, goal):
         ee, width = self._robot(observation)
-        centre = goal[..., :3]
-        inside = self._in_zone(observation, goal)
-        out = ~inside
-        active = out & (out.long().cumsum(-1) == 1)  # first block not in the zone
-        lift = centre[..., 2:3] + self.lift
-        move = torch.zeros_like(ee)
-        grip = torch.ones_like(ee[..., :1])
-        grasped_any = torch.zeros_like(inside[..., :1])
-        for i, o in enumerate(self._blocks(observation)):
-            slot = centre + centre.new_tensor([self.slot_dx[i], 0.0, 0.005])
+        centre = C.cols(goal, 0, 3)
+        blocks = [C.cols(observation, 10 + 15 * i, 13 + 15 * i) for i in range(3)]
+        inside = [_within(o, centre, self.zone_half) for o in blocks]
+        lift = centre[2] + self.lift
+        zero = torch.zeros_like(lift)
+        move, grip = (zero,) * 3, torch.ones_like(lift)
+        grasped_any = torch.zeros_like(inside[0])
+        earlier_out = torch.zeros_like(inside[0])
+        for i, o in enumerate(blocks):
+            active = ~inside[i] & ~earlier_out  # the first block not in the zone
+            earlier_out = earlier_out | ~inside[i]
+            slot = (centre[0] + self.slot_dx[i], centre[1], centre[2] + 0.005)
             m, g, grasped, _ = self._pick_place(ee, width, o, slot, lift)
-            a = active[..., i : i + 1]
-            move = torch.where(a, m, move)
-            grip = torch.where(a, g, grip)
-            grasped_any = grasped_any | (a & grasped)
-        n_in = inside.long().sum(-1)
-        return move, grip, grasped_any.squeeze(-1), n_in
-
-    def _conditions_of(self, rules, observation, goal):
-        _, _, grasped, n_in = rules
-        return exclusive([
-            grasped & (n_in == 0), n_in == 1, grasped & (n_in == 1), n_in == 2, grasped & (n_in == 2), n_in == 3,
-        ])
+            move = C.where(active, m, move)
+            grip = torch.where(active, g, grip)
+            grasped_any = grasped_any | (active & grasped)
+        n_in = inside[0].long() + inside[1].long() + inside[2].long()
+        g = grasped_any
+        return [*move, grip], C.exclusive_parts(
+            [g & (n_in == 0), n_in == 1, g & (n_in == 1), n_in == 2, g & (n_in == 2), n_in == 3]
+        )
 
 
 class FetchBoxPlaceHeuristic(_ChainedPickPlace):
@@ -250,24 +241,24 @@ class FetchBoxPlaceHeuristic(_ChainedPickPlace):
         self.handle, self.lid_rest_offset, self.success_half = handle, tuple(lid_rest_offset), tuple(success_half)
         self.lid_off_dist = lid_off_dist
 
-    def _rules(self, observation, goal):
+    def _step(self, observation, goal):
         ee, width = self._robot(observation)
-        blk = observation[..., self.block_slice[0] : self.block_slice[1]]
-        lid = observation[..., self.lid_slice[0] : self.lid_slice[1]]
-        box = observation[..., self.box_slice[0] : self.box_slice[1]]
+        blk = C.cols(observation, *self.block_slice)
+        lid = C.cols(observation, *self.lid_slice)
+        box = C.cols(observation, *self.box_slice)
         # handle centre of a lid lying on the table: plate 1 cm + handle half height 2.5 cm (+5 mm drop)
-        lid_final = torch.cat([box[..., :2] + box.new_tensor(self.lid_rest_offset), box[..., 2:3] + 0.01 + 0.025 + 0.005], -1)
-        m1, g1, handle_grasped, _ = self._pick_place(ee, width, lid, lid_final, box[..., 2:3] + 0.15, block=self.handle)
-        # above the box centre, block bottom 2 cm over the wall tops (floor 1 cm + walls 5 cm)
-        drop = torch.cat([goal[..., :2], box[..., 2:3] + 0.06 + _BLOCK_HALF + 0.02], -1)
-        m2, g2, block_grasped, _ = self._pick_place(ee, width, blk, drop, drop[..., 2:3] + 0.02)
-        lid_off = ((lid[..., :2] - box[..., :2]).norm(dim=-1, keepdim=True) > self.lid_off_dist) & (
-            lid[..., 2:3] < box[..., 2:3] + 0.05
+        lid_final = (
+            box[0] + self.lid_rest_offset[0], box[1] + self.lid_rest_offset[1], box[2] + 0.01 + 0.025 + 0.005,
         )
-        released = lid_off & ((lid - ee).norm(dim=-1, keepdim=True) > 0.03)
-        in_box = ((blk - goal[..., :3]).abs() < blk.new_tensor(self.success_half)).all(-1, keepdim=True)
+        m1, g1, handle_grasped, _ = self._pick_place(ee, width, lid, lid_final, box[2] + 0.15, block=self.handle)
+        # above the box centre, block bottom 2 cm over the wall tops (floor 1 cm + walls 5 cm)
+        drop = (goal[..., 0], goal[..., 1], box[2] + 0.06 + _BLOCK_HALF + 0.02)
+        m2, g2, block_grasped, _ = self._pick_place(ee, width, blk, drop, drop[2] + 0.02)
+        lid_off = (C.norm(C.sub(lid[:2], box[:2])) > self.lid_off_dist) & (lid[2] < box[2] + 0.05)
+        released = lid_off & (C.norm(C.sub(lid, ee)) > 0.03)
+        in_box = _within(blk, C.cols(goal, 0, 3), self.success_half)
         stage2 = released | block_grasped
-        move = torch.where(stage2, m2, m1)
+        move = C.where(stage2, m2, m1)
         grip = torch.where(stage2, g2, g1)
         move, grip = self._hold(move, grip, in_box)
-        return move, grip, handle_grasped & ~lid_off, released, block_grasped & released, in_box
+        return [*move, grip], C.exclusive_parts([handle_grasped & ~lid_off, released, block_grasped & released, in_box])

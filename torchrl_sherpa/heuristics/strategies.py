@@ -9,19 +9,21 @@ Observation layouts (from the packages' sources):
   Actions are ``(dx, dy, dz)`` (push, reach) with 1 unit = 5 cm.
 
 Each strategy's constructor takes the knobs that its *inferior* variant degrades (paper §IV-C-3):
-a move speed, or rule-satisfaction thresholds.
+a move speed, or rule-satisfaction thresholds. Positions are per-coordinate tuples
+(:mod:`torchrl_sherpa.heuristics.coords`), so a fused call is one vectorized loop over the batch.
 """
 
 from __future__ import annotations
 
 import torch
 
-from torchrl_sherpa.heuristics.base import Heuristic, RuleHeuristic, exclusive, move_towards
+from torchrl_sherpa.heuristics import coords as C
+from torchrl_sherpa.heuristics.base import RuleHeuristic
 
 __all__ = ["ReachHeuristic", "PushHeuristic", "PickAndPlaceHeuristic", "SlideHeuristic", "StackHeuristic"]
 
 
-class ReachHeuristic(Heuristic):
+class ReachHeuristic(RuleHeuristic):
     """Move the end effector straight to the goal.
 
     Condition set: ``C_1`` gripper within ``reach_tol`` of the goal.
@@ -58,21 +60,14 @@ class ReachHeuristic(Heuristic):
         self.reach_tol = reach_tol
         self.ee_slice = ee_slice
 
-    def _ee(self, obs: torch.Tensor) -> torch.Tensor:
-        return obs[..., self.ee_slice[0] : self.ee_slice[1]]
-
-    def conditions(self, observation, goal):
-        d = (self._ee(observation) - goal[..., :3]).norm(dim=-1)
-        return exclusive([d < self.reach_tol])
-
-    def act(self, observation, goal, conditions):
-        move = move_towards(self._ee(observation), goal[..., :3], self.gain, self.max_speed)
-        if self.action_dim == 3:
-            return move
-        return torch.cat([move, torch.zeros_like(move[..., :1])], dim=-1)
+    def _step(self, observation, goal):
+        ee, g = C.cols(observation, *self.ee_slice), C.cols(goal, 0, 3)
+        move = C.clamp(C.scale(C.sub(g, ee), self.gain), -self.max_speed, self.max_speed)
+        action = list(move) if self.action_dim == 3 else [*move, torch.zeros_like(move[0])]
+        return action, C.exclusive_parts([C.norm(C.sub(ee, g)) < self.reach_tol])
 
 
-class PushHeuristic(Heuristic):
+class PushHeuristic(RuleHeuristic):
     """Push a block to a goal on the table with a closed gripper.
 
     Rules, in order: rise above the block; move above a point ``offset`` behind the block on the
@@ -136,51 +131,50 @@ class PushHeuristic(Heuristic):
         self.settle_tol = settle_tol
 
     def _geometry(self, observation, goal):
-        ee = observation[..., self.ee_slice[0] : self.ee_slice[1]]
-        obj = observation[..., self.obj_slice[0] : self.obj_slice[1]]
-        to_goal = goal[..., :2] - obj[..., :2]
-        dist = to_goal.norm(dim=-1, keepdim=True)
-        u = to_goal / dist.clamp_min(1e-6)
-        behind = obj[..., :2] - u * self.offset
-        rel = ee[..., :2] - obj[..., :2]
-        along = (rel * u).sum(-1, keepdim=True)
-        lateral = (rel - along * u).norm(dim=-1, keepdim=True)
-        height = ee[..., 2:3] - obj[..., 2:3]
+        ee = C.cols(observation, *self.ee_slice)
+        obj = C.cols(observation, *self.obj_slice)
+        to_goal = C.sub(C.cols(goal, 0, 2), obj[:2])
+        dist = C.norm(to_goal)
+        u = C.div(to_goal, dist.clamp_min(1e-6))
+        behind = C.sub(obj[:2], C.scale(u, self.offset))
+        rel = C.sub(ee[:2], obj[:2])
+        along = C.dot(rel, u)
+        lateral = C.norm(C.sub(rel, C.scale(u, along)))
+        height = ee[2] - obj[2]
         return ee, obj, u, dist, behind, along, lateral, height
 
-    def conditions(self, observation, goal):
-        ee, obj, u, dist, behind, along, lateral, height = self._geometry(observation, goal)
-        above_pre = ((ee[..., :2] - behind).norm(dim=-1, keepdim=True) < self.align_tol) & (
-            height > self.height_tol
-        )
-        aligned = (along < -0.5 * self.offset) & (lateral < 2 * self.align_tol) & (
-            height.abs() < self.height_tol
-        )
-        at_goal = (obj - goal[..., :3]).norm(dim=-1, keepdim=True) < self.goal_tol
-        return exclusive([above_pre.squeeze(-1), aligned.squeeze(-1), at_goal.squeeze(-1)])
+    def _push_conditions(self, goal, geometry):
+        """The exclusive condition set (above pre-push point, aligned, block at goal)."""
+        ee, obj, u, dist, behind, along, lateral, height = geometry
+        above_pre = (C.norm(C.sub(ee[:2], behind)) < self.align_tol) & (height > self.height_tol)
+        aligned = (along < -0.5 * self.offset) & (lateral < 2 * self.align_tol) & (height.abs() < self.height_tol)
+        at_goal = C.norm(C.sub(obj, C.cols(goal, 0, 3))) < self.goal_tol
+        return C.exclusive_parts([above_pre, aligned, at_goal])
 
-    def act(self, observation, goal, conditions):
-        ee, obj, u, dist, behind, along, lateral, height = self._geometry(observation, goal)
-        c_above, c_aligned, c_goal = conditions.unbind(-1)
-        hover_z = obj[..., 2:3] + self.hover
-        low_z = obj[..., 2:3]
+    def _step(self, observation, goal):
+        geometry = self._geometry(observation, goal)
+        conditions = self._push_conditions(goal, geometry)
+        return self._move(observation, geometry, conditions), conditions
+
+    def _move(self, observation, geometry, conditions):
+        ee, obj, u, dist, behind, along, lateral, height = geometry
+        c_above, c_aligned, c_goal = conditions
+        hover_z = obj[2] + self.hover
+        low_z = obj[2]
         # no milestone yet: rise first if low, else go above the pre-push point
         rise = height < 0.5 * self.hover
-        xy_none = torch.where(rise, ee[..., :2], behind)
-        target_none = torch.cat([xy_none, hover_z], -1)
-        target_above = torch.cat([behind, low_z], -1)
+        target_none = (*C.where(rise, ee[:2], behind), hover_z)
+        target_above = (*behind, low_z)
         step = dist.clamp(max=self.offset)
-        target_push = torch.cat([behind + u * step, low_z], -1)
-        pushing = c_aligned | (c_goal & (dist.squeeze(-1) > self.settle_tol) & (lateral.squeeze(-1) < 2 * self.align_tol))
-        target = torch.where(c_above.unsqueeze(-1), target_above, target_none)
-        target = torch.where(pushing.unsqueeze(-1), target_push, target)
+        target_push = (*C.add(behind, C.scale(u, step)), low_z)
+        pushing = c_aligned | (c_goal & (dist > self.settle_tol) & (lateral < 2 * self.align_tol))
+        target = C.where(c_above, target_above, target_none)
+        target = C.where(pushing, target_push, target)
         hold = c_goal & ~pushing
-        target = torch.where(hold.unsqueeze(-1), ee, target)
-        speed = torch.where(pushing.unsqueeze(-1), self.push_speed, self.max_speed)
-        move = (self.gain * (target - ee)).clamp(-1.0, 1.0) * speed
-        if self.action_dim == 3:
-            return move
-        return torch.cat([move, -torch.ones_like(move[..., :1])], dim=-1)
+        target = C.where(hold, ee, target)
+        speed = torch.where(pushing, self.push_speed, self.max_speed)
+        move = [(self.gain * (t - e)).clamp(-1.0, 1.0) * speed for t, e in zip(target, ee)]
+        return move if self.action_dim == 3 else [*move, -torch.ones_like(move[0])]
 
 
 def _pick_place_rules(
@@ -197,33 +191,44 @@ def _pick_place_rules(
     max_speed: float,
     release_tol: float | None = None,
 ):
-    """One pick-and-place: returns (move [*B,3], gripper [*B,1], raw conditions dict).
+    """One pick-and-place on points (:mod:`~torchrl_sherpa.heuristics.coords`): returns
+    (move, a point; gripper ``[*B]``; raw conditions dict of ``[*B]`` bools).
 
     Rules: hover above the block with the gripper open; descend when aligned; close when the
     block is between the fingers; carry it to ``target`` once grasped. With ``release_tol``, open
     and rise once the block is that close to ``target`` (placing it, for stacking).
     """
-    rel = obj - ee
-    xy = rel[..., :2].norm(dim=-1, keepdim=True)
-    near = rel.norm(dim=-1, keepdim=True) < grasp_tol
+    rel = C.sub(obj, ee)
+    xy = C.norm(rel[:2])
+    d = C.norm(rel)
+    near = d < grasp_tol
     closed_on_block = (width < block + 0.008) & (width > block - 0.02)
-    grasped = (rel.norm(dim=-1, keepdim=True) < grasp_tol + 0.01) & closed_on_block
-    aligned = (xy < align_tol) & (ee[..., 2:3] > obj[..., 2:3] - 0.005)
-    placed = (obj - target).norm(dim=-1, keepdim=True) < (release_tol if release_tol is not None else 0.0)
-    hover_pt = torch.cat([obj[..., :2], torch.maximum(ee[..., 2:3], obj[..., 2:3] + hover)], -1)
+    grasped = (d < grasp_tol + 0.01) & closed_on_block
+    aligned = (xy < align_tol) & (ee[2] > obj[2] - 0.005)
+    placed = C.norm(C.sub(obj, target)) < (release_tol if release_tol is not None else 0.0)
+    hover_pt = (*obj[:2], torch.maximum(ee[2], obj[2] + hover))
     # far in xy: keep height (or rise) while moving over the block
-    far_target = torch.where(xy > 2 * align_tol, hover_pt, torch.cat([obj[..., :2], obj[..., 2:3] + hover], -1))
-    tgt = torch.where(aligned, obj, far_target)
-    tgt = torch.where(near | grasped, obj, tgt)
-    tgt = torch.where(grasped, target, tgt)
-    grip = torch.where(near | grasped, -torch.ones_like(xy), torch.ones_like(xy))
+    far_target = C.where(xy > 2 * align_tol, hover_pt, (*obj[:2], obj[2] + hover))
+    tgt = C.where(aligned, obj, far_target)
+    tgt = C.where(near | grasped, obj, tgt)
+    tgt = C.where(grasped, target, tgt)
+    grip = torch.where(near | grasped, -1.0, 1.0)
     if release_tol is not None:
-        rise = torch.cat([ee[..., :2], ee[..., 2:3] + 0.05], -1)
-        tgt = torch.where(placed, rise, tgt)
-        grip = torch.where(placed, torch.ones_like(grip), grip)
-    move = (gain * (tgt - ee)).clamp(-max_speed, max_speed)
+        rise = (*ee[:2], ee[2] + 0.05)
+        tgt = C.where(placed, rise, tgt)
+        grip = torch.where(placed, 1.0, grip)
+    move = C.clamp(C.scale(C.sub(tgt, ee), gain), -max_speed, max_speed)
     conds = {"above": aligned & ~near & ~grasped, "grasped": grasped, "placed": placed}
     return move, grip, conds
+
+
+def width_of(observation: torch.Tensor, width_slice: tuple[int, int]) -> torch.Tensor:
+    """Finger opening ``[*B]``: the sum of the observation entries in ``width_slice``."""
+    parts = C.cols(observation, *width_slice)
+    width = parts[0]
+    for p in parts[1:]:
+        width = width + p
+    return width
 
 
 class PickAndPlaceHeuristic(RuleHeuristic):
@@ -267,24 +272,15 @@ class PickAndPlaceHeuristic(RuleHeuristic):
         self.block, self.hover, self.align_tol, self.grasp_tol = block, hover, align_tol, grasp_tol
         self.gain, self.max_speed, self.goal_tol = gain, max_speed, goal_tol
 
-    def _parts(self, observation):
-        ee = observation[..., self.ee_slice[0] : self.ee_slice[1]]
-        obj = observation[..., self.obj_slice[0] : self.obj_slice[1]]
-        width = observation[..., self.width_slice[0] : self.width_slice[1]].sum(-1, keepdim=True)
-        return ee, obj, width
-
-    def _rules(self, observation, goal):
-        ee, obj, width = self._parts(observation)
-        return _pick_place_rules(
-            ee, width, obj, goal[..., :3], block=self.block, hover=self.hover, align_tol=self.align_tol,
-            grasp_tol=self.grasp_tol, gain=self.gain, max_speed=self.max_speed,
+    def _step(self, observation, goal):
+        ee, obj = C.cols(observation, *self.ee_slice), C.cols(observation, *self.obj_slice)
+        g = C.cols(goal, 0, 3)
+        move, grip, c = _pick_place_rules(
+            ee, width_of(observation, self.width_slice), obj, g, block=self.block, hover=self.hover,
+            align_tol=self.align_tol, grasp_tol=self.grasp_tol, gain=self.gain, max_speed=self.max_speed,
         )
-
-    def _conditions_of(self, rules, observation, goal):
-        ee, obj, _ = self._parts(observation)
-        c = rules[2]
-        at_goal = (obj - goal[..., :3]).norm(dim=-1) < self.goal_tol
-        return exclusive([c["above"].squeeze(-1), c["grasped"].squeeze(-1), at_goal])
+        at_goal = C.norm(C.sub(obj, g)) < self.goal_tol
+        return [*move, grip], C.exclusive_parts([c["above"], c["grasped"], at_goal])
 
 
 class StackHeuristic(RuleHeuristic):
@@ -328,29 +324,20 @@ class StackHeuristic(RuleHeuristic):
         self.max_speed = max_speed
         self.place_tol, self.goal_tol = place_tol, goal_tol
 
-    def _parts(self, observation, goal):
-        ee = observation[..., self.ee_slice[0] : self.ee_slice[1]]
-        width = observation[..., self.width_slice[0] : self.width_slice[1]].sum(-1, keepdim=True)
-        o1 = observation[..., self.obj1_slice[0] : self.obj1_slice[1]]
-        o2 = observation[..., self.obj2_slice[0] : self.obj2_slice[1]]
-        return ee, width, o1, o2, goal[..., :3], goal[..., 3:6]
-
-    def _rules(self, observation, goal):
-        ee, width, o1, o2, g1, g2 = self._parts(observation, goal)
+    def _step(self, observation, goal):
+        ee, width = C.cols(observation, *self.ee_slice), width_of(observation, self.width_slice)
+        o1, o2 = C.cols(observation, *self.obj1_slice), C.cols(observation, *self.obj2_slice)
+        g1, g2 = C.cols(goal, 0, 3), C.cols(goal, 3, 6)
         m1, gr1, c1 = _pick_place_rules(ee, width, o1, g1, release_tol=self.place_tol, **self.kw)
         # block 2 is carried to a point just above its goal and let go there
-        m2, gr2, c2 = _pick_place_rules(ee, width, o2, g2 + g2.new_tensor([0.0, 0.0, 0.005]), release_tol=self.place_tol, **self.kw)
-        on_goal1 = (o1 - g1).norm(dim=-1, keepdim=True) < self.place_tol + 0.01
-        released = on_goal1 & ((o1 - ee).norm(dim=-1, keepdim=True) > 0.03)
+        m2, gr2, c2 = _pick_place_rules(ee, width, o2, (*g2[:2], g2[2] + 0.005), release_tol=self.place_tol, **self.kw)
+        on_goal1 = C.norm(C.sub(o1, g1)) < self.place_tol + 0.01
+        released = on_goal1 & (C.norm(C.sub(o1, ee)) > 0.03)
         stage2 = released | c2["grasped"]
-        move = torch.where(stage2, m2, m1)
+        move = C.where(stage2, m2, m1)
         grip = torch.where(stage2, gr2, gr1)
-        return move, grip, c1, c2, released, (o1, o2, g1, g2)
-
-    def _conditions_of(self, rules, observation, goal):
-        _, _, c1, c2, released, (o1, o2, g1, g2) = rules
-        stacked = ((o1 - g1).norm(dim=-1) < self.goal_tol) & ((o2 - g2).norm(dim=-1) < self.goal_tol)
-        return exclusive([c1["grasped"].squeeze(-1), released.squeeze(-1), c2["grasped"].squeeze(-1) & released.squeeze(-1), stacked])
+        stacked = (C.norm(C.sub(o1, g1)) < self.goal_tol) & (C.norm(C.sub(o2, g2)) < self.goal_tol)
+        return [*move, grip], C.exclusive_parts([c1["grasped"], released, c2["grasped"] & released, stacked])
 
 
 class SlideHeuristic(PushHeuristic):
@@ -377,26 +364,30 @@ class SlideHeuristic(PushHeuristic):
         self.strike_gain = strike_gain
         self.angle_correction = angle_correction
 
-    def act(self, observation, goal, conditions):
-        ee, obj, u, dist, behind, along, lateral, height = self._geometry(observation, goal)
-        c_above, c_aligned, c_goal = conditions.unbind(-1)
+    def _move(self, observation, geometry, conditions):
+        ee, obj, u, dist, behind, along, lateral, height = geometry
+        c_above, c_aligned, c_goal = conditions
         # puck speed (Fetch stores object_velp relative to the gripper's, both times dt)
-        puck_v = (observation[..., 14:16] + observation[..., 20:22]).norm(dim=-1, keepdim=True)
+        puck_v = C.norm(C.add(C.cols(observation, 14, 16), C.cols(observation, 20, 22)))
         moving = puck_v > 0.004
-        hover_z = obj[..., 2:3] + self.hover
-        low_z = obj[..., 2:3]
+        hover_z = obj[2] + self.hover
+        low_z = obj[2]
         rise = height < 0.5 * self.hover
-        target_none = torch.cat([torch.where(rise, ee[..., :2], behind), hover_z], -1)
-        target_above = torch.cat([behind, low_z], -1)
-        move = (self.gain * (torch.where(c_above.unsqueeze(-1), target_above, target_none) - ee)).clamp(-1, 1)
-        strike_dir = u if self.angle_correction else (obj[..., :2] - ee[..., :2]) / (obj[..., :2] - ee[..., :2]).norm(dim=-1, keepdim=True).clamp_min(1e-6)
-        speed = (self.strike_gain * dist).clamp(0.2, 1.0)
-        strike = torch.cat([strike_dir * speed, (self.gain * (low_z - ee[..., 2:3])).clamp(-1, 1)], -1)
+        target_none = (*C.where(rise, ee[:2], behind), hover_z)
+        target_above = (*behind, low_z)
+        move = C.clamp(C.scale(C.sub(C.where(c_above, target_above, target_none), ee), self.gain), -1, 1)
         if self.angle_correction:
-            lat = behind - ee[..., :2]
-            lat = lat - (lat * u).sum(-1, keepdim=True) * u
-            strike = strike + torch.cat([(self.gain * lat).clamp(-0.3, 0.3), torch.zeros_like(low_z)], -1)
-        move = torch.where((c_aligned & ~moving.squeeze(-1)).unsqueeze(-1), strike, move)
-        stop = moving | c_goal.unsqueeze(-1)
-        move = torch.where(stop, torch.zeros_like(move), move)
-        return torch.cat([move, -torch.ones_like(move[..., :1])], dim=-1)
+            strike_dir = u
+        else:
+            to_obj = C.sub(obj[:2], ee[:2])
+            strike_dir = C.div(to_obj, C.norm(to_obj).clamp_min(1e-6))
+        speed = (self.strike_gain * dist).clamp(0.2, 1.0)
+        strike = (*C.scale(strike_dir, speed), (self.gain * (low_z - ee[2])).clamp(-1, 1))
+        if self.angle_correction:
+            lat = C.sub(behind, ee[:2])
+            lat = C.sub(lat, C.scale(u, C.dot(lat, u)))
+            strike = (*C.add(strike[:2], C.clamp(C.scale(lat, self.gain), -0.3, 0.3)), strike[2])
+        move = C.where(c_aligned & ~moving, strike, move)
+        stop = moving | c_goal
+        move = C.where(stop, (torch.zeros_like(low_z),) * 3, move)
+        return [*move, -torch.ones_like(low_z)]
