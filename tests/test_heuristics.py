@@ -11,23 +11,24 @@ from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.heuristics import HEURISTICS, Heuristic, coords, exclusive, make_heuristic
 from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
 
-# floors a little below the rates measured on the same seeded episodes (docs/heuristics.md:
-# seed 0, 10 envs; the first 100 of those 500 episodes are the ones played here)
-FLOORS = {
+# floors ~5 points below the rates measured on the same seeded episodes (seed 0, 10 envs: the
+# first 300 of the 500 episodes of docs/heuristics.md), for float differences between machines
+FLOORS = {  # measured on these 300 episodes (2026-12-14): 100, 100, 100, 35.3, 100, 94.7, 84.7, 80.7%
     ("FetchReach-v4", "superior"): 0.95,
-    ("FetchPush-v4", "superior"): 0.9,
-    ("FetchPickAndPlace-v4", "superior"): 0.9,
-    ("FetchSlide-v4", "superior"): 0.25,
+    ("FetchPush-v4", "superior"): 0.95,
+    ("FetchPickAndPlace-v4", "superior"): 0.95,
+    ("FetchSlide-v4", "superior"): 0.30,
     ("PandaReach-v3", "superior"): 0.95,
-    ("PandaPush-v3", "superior"): 0.85,
-    ("PandaPickAndPlace-v3", "superior"): 0.75,
-    ("PandaStack-v3", "superior"): 0.6,
+    ("PandaPush-v3", "superior"): 0.90,
+    ("PandaPickAndPlace-v3", "superior"): 0.80,
+    ("PandaStack-v3", "superior"): 0.75,
 }
 
 
 @pytest.mark.parametrize("task,variant", sorted(FLOORS))
 def test_success_floor(task, variant):
-    rate = evaluate_heuristic(task, variant, episodes=100, seed=0, num_envs=10)["success"]
+    rate = evaluate_heuristic(task, variant, episodes=300, seed=0, num_envs=10)["success"]
+    print(f"{task} {variant}: {rate:.3f}")
     assert rate >= FLOORS[(task, variant)], rate
 
 

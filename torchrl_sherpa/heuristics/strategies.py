@@ -239,8 +239,8 @@ class PickAndPlaceHeuristic(RuleHeuristic):
 
     Args:
         ee_slice, obj_slice: positions in the observation.
-        width_fn: ``obs -> [*B, 1]`` finger opening (Fetch: sum of the two finger joints; Panda:
-            its ``fingers_width`` entry).
+        width_slice: the observation entries whose sum is the finger opening (Fetch: the two
+            finger joints, ``9:11``; Panda: its ``fingers_width`` entry, ``6:7``).
         block: block edge (Fetch 0.05, Panda 0.04).
         max_speed: the inferior variant moves slower.
 
