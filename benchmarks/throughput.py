@@ -150,6 +150,30 @@ def profile(run, task: str, n: int = 200) -> dict:
             "sac_update_512_default_adam": plain_ms}
 
 
+def update_matmul_gflop(run) -> float:
+    """Matrix-multiply FLOPs (aten mm/addmm/bmm/baddbmm, 2 per multiply-add) of one SAC update
+    (loss + backward) on a sampled batch, counted by a dispatch mode."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class _CountMatmuls(TorchDispatchMode):
+        flops = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            name = func.overloadpacket.__name__
+            if name in ("mm", "bmm", "addmm", "baddbmm"):
+                a, b = (args[1], args[2]) if name in ("addmm", "baddbmm") else (args[0], args[1])
+                self.flops += 2 * a.numel() * b.shape[-1]
+            return func(*args, **(kwargs or {}))
+
+    batch = run.replay.sample()
+    counter = _CountMatmuls()
+    with counter:
+        losses = run.loss(batch)
+        sum(v for k, v in losses.items() if k.startswith("loss")).backward()
+    run.optimizer.zero_grad(set_to_none=True)
+    return counter.flops / 1e9
+
+
 def sb3(task: str, steps: int, learning_starts: int, seed: int = 0) -> dict:
     import gymnasium as gym
     from stable_baselines3 import SAC, HerReplayBuffer
@@ -187,7 +211,9 @@ def main() -> None:
     p.add_argument("--json", default=None, help="also write the figures here")
     a = p.parse_args()
     r_ours = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch)
-    prof = profile(r_ours.pop("run"), a.task)
+    run = r_ours.pop("run")
+    prof = profile(run, a.task)
+    gflop = update_matmul_gflop(run)
     r_sb3 = sb3(a.task, a.steps, a.learning_starts)
     ratio = r_ours["steps_per_s"] / r_sb3["steps_per_s"]
     out = {
@@ -195,6 +221,7 @@ def main() -> None:
         f"{torch.get_num_threads()} torch threads", "torch": torch.__version__,
         "ours_steps_per_s": r_ours["steps_per_s"], "sb3_steps_per_s": r_sb3["steps_per_s"], "ratio": ratio,
         "in_loop_ms_per_step": r_ours["in_loop_ms_per_step"], "isolated_ms": prof,
+        "update_matmul_gflop": gflop,
     }
     loop_ms = 1e3 / r_ours["steps_per_s"]
     print(f"torchrl_sherpa SHERPA: {r_ours['steps_per_s']:.1f} env-steps/s ({loop_ms:.1f} ms/step)")
@@ -206,6 +233,8 @@ def main() -> None:
     print("components alone (ms per call):")
     for k, v in prof.items():
         print(f"  {k:28s} {v:7.2f}")
+    print(f"matmul work of one update: {gflop:.2f} GFLOP "
+          f"({gflop / prof['sac_update_512']:.0f} GFLOP/s at the isolated update's time)")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))
 
