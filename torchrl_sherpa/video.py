@@ -178,28 +178,6 @@ def write_video(frames: Sequence[np.ndarray] | np.ndarray, path: str | os.PathLi
     return path
 
 
-def load_actor(run_dir: str | os.PathLike, env, device: str = "cpu"):
-    """The actor of a run, with the weights (and input normaliser) of its latest checkpoint."""
-    from omegaconf import OmegaConf
-
-    from torchrl_sherpa.checkpoint import list_checkpoints, load_checkpoint
-    from torchrl_sherpa.training import make_qvalue, make_sac_actor, make_sac_loss
-
-    run_dir = Path(run_dir)
-    cfg = OmegaConf.load(run_dir / "config.yaml")
-    ckpts = list_checkpoints(run_dir / "checkpoints")
-    if not ckpts:
-        raise FileNotFoundError(f"{run_dir} has no checkpoint (checkpoints/ckpt_*): nothing trained to record.")
-    hidden, act, norm = tuple(cfg.network.hidden), cfg.network.activation, bool(cfg.network.obs_norm)
-    actor = make_sac_actor(env, hidden, act, device=device, obs_norm=norm)
-    loss = make_sac_loss(actor, make_qvalue(env, hidden, act, device=device, obs_norm=norm),
-                         gamma=cfg.optim.gamma, alpha_init=cfg.optim.alpha_init)
-    state = load_checkpoint(ckpts[-1])
-    loss.load_state_dict(state["loss"])
-    actor.eval()
-    return actor, int(state["frames"])
-
-
 def record_run(
     run_dir: str | os.PathLike,
     episodes: int = 4,
@@ -230,6 +208,7 @@ def record_run(
     from omegaconf import OmegaConf
 
     from torchrl_sherpa.envs import task_spec
+    from torchrl_sherpa.training.run_eval import load_actor
     from torchrl_sherpa.training.trainer import make_task_heuristic, run_label
 
     if heuristic not in ("side", "separate", "none"):

@@ -10,6 +10,7 @@ from torchrl_sherpa.training.factories import (
     make_sac_loss,
     make_target_updater,
 )
+from torchrl_sherpa.training.run_eval import evaluate_run, load_actor
 from torchrl_sherpa.training.trainer import (
     EvalHook,
     GuardedOptimizationStepper,
@@ -35,7 +36,9 @@ __all__ = [
     "register_resolvers",
     "run_label",
     "episode_successes",
+    "evaluate_run",
     "evaluate_success",
+    "load_actor",
     "make_collector",
     "make_logger",
     "make_optimizer",

@@ -1,0 +1,14 @@
+run: null          # the run directory (config.yaml, checkpoints/)
+checkpoint: null   # a checkpoints/ckpt_* directory; default: the latest
+episodes: 500
+num_envs: 10
+seed: 0            # evaluation env seed: the same episodes as eval_heuristic.py with this seed
+heuristic: false   # also play the run's heuristic on the same episodes
+device: cpu
+out: null
+hydra:
+  run:
+    dir: runs/.hydra/eval_run
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,50 @@
+"""Success rate of a trained run's actor: ``python recipes/eval_run.py run=runs/<task>/<label>/<variant>/seed<seed> episodes=500``.
+
+Plays the actor of the run's latest checkpoint (``checkpoint=<ckpt dir>`` for another), alone
+and deterministic, on ``episodes`` seeded episodes; ``heuristic=true`` also plays the run's
+heuristic on the same episodes. Prints the rates with 95% Wilson intervals and writes them as
+JSON (``out=...``, default ``<run>/eval_<frames>frames_<episodes>ep_seed<seed>.json``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from torchrl_sherpa.training.run_eval import evaluate_run
+
+
+def _line(name: str, r: dict) -> str:
+    lo, hi = r["ci95"]
+    return f"{name}: {100 * r['success']:.1f}% (95% CI {100 * lo:.1f}-{100 * hi:.1f}) over {r['episodes']} episodes"
+
+
+@hydra.main(config_path="config", config_name="eval_run", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    if not cfg.run:
+        print("eval_run: give the run directory: run=runs/<task>/<label>/<variant>/seed<seed>", file=sys.stderr)
+        sys.exit(2)
+    t0 = time.perf_counter()
+    try:
+        result = evaluate_run(cfg.run, cfg.episodes, seed=cfg.seed, num_envs=cfg.num_envs,
+                              checkpoint=cfg.checkpoint, heuristic=cfg.heuristic, device=cfg.device)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"eval_run: {err}", file=sys.stderr)
+        sys.exit(2)
+    result["wall_time_s"] = time.perf_counter() - t0
+    out = Path(cfg.out or Path(cfg.run) / f"eval_{result['frames']}frames_{result['episodes']}ep_seed{cfg.seed}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(_line(f"{result['task']} {result['method']} actor at {result['frames']} frames", result))
+    if "heuristic" in result:
+        print(_line(f"{result['task']} heuristic ({result['heuristic']['variant']})", result["heuristic"]))
+    print(f"-> {out}")
+
+
+if __name__ == "__main__":
+    main()

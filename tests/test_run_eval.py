@@ -1,0 +1,80 @@
+"""Measuring a trained run: the actor of a checkpoint (every method's), on seeded episodes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from test_training import TINY, cfg_with
+
+from torchrl_sherpa.checkpoint import load_checkpoint
+from torchrl_sherpa.envs import make_env
+from torchrl_sherpa.training import evaluate_run, load_actor, train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _first_weight(actor) -> torch.Tensor:
+    return next(p for n, p in actor.named_parameters() if n.endswith("weight"))
+
+
+def _loaded_from(ckpt: Path, actor) -> bool:
+    """The actor's first weight matrix is one of the checkpoint's loss tensors, bit for bit."""
+    w = _first_weight(actor)
+    return any(t.shape == w.shape and torch.equal(t, w) for t in load_checkpoint(ckpt)["loss"].values())
+
+
+def test_evaluate_run_plays_the_checkpoint_actor_and_the_heuristic(tiny_sweep):
+    run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0"
+    r = evaluate_run(run, episodes=3, num_envs=2, heuristic=True)
+    assert r["task"] == "FetchReach-v4" and r["method"] == "sherpa" and r["frames"] == 200
+    assert r["episodes"] == 4 and Path(r["checkpoint"]).name.endswith("200")  # rounded up to 2 rounds of 2
+    assert 0.0 <= r["success"] <= 1.0 and r["ci95"][0] <= r["success"] <= r["ci95"][1]
+    assert r["heuristic"]["success"] == 1.0 and r["heuristic"]["episodes"] == 4
+    env = make_env("FetchReach-v4")
+    actor, frames = load_actor(run, env)
+    assert frames == 200 and _loaded_from(Path(r["checkpoint"]), actor)
+    fresh, _ = load_actor(run, env)
+    assert torch.equal(_first_weight(fresh), _first_weight(actor))  # deterministic load
+
+
+@pytest.mark.parametrize("method", ["td3_her", "rlingua"])
+def test_load_actor_of_td3_and_rlingua_runs(tmp_path, method):
+    train(cfg_with(*TINY, f"method={method}"), tmp_path)
+    env = make_env("FetchReach-v4")
+    actor, frames = load_actor(tmp_path, env)
+    ckpt = sorted((tmp_path / "checkpoints").glob("ckpt_*"))[-1]
+    assert frames == 200 and _loaded_from(ckpt, actor)
+    assert actor(env.reset())["action"].shape == (4,)
+    assert evaluate_run(tmp_path, episodes=1, num_envs=1)["episodes"] == 1
+
+
+def test_evaluate_run_refuses_what_it_cannot_measure(tiny_sweep, tmp_path):
+    with pytest.raises(ValueError, match="method=heuristic"):
+        evaluate_run(tiny_sweep / "FetchReach-v4" / "heuristic" / "superior" / "seed0", episodes=1)
+    with pytest.raises(FileNotFoundError, match="no config.yaml"):
+        evaluate_run(tmp_path, episodes=1)
+    shutil.copy(tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0" / "config.yaml", tmp_path)
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        evaluate_run(tmp_path, episodes=1)
+    with pytest.raises(ValueError, match="episodes"):
+        evaluate_run(tmp_path, episodes=0)
+
+
+def test_eval_run_cli_writes_json(tiny_sweep, tmp_path):
+    run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed1"
+    out = tmp_path / "eval.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={run}", "episodes=2",
+                           "num_envs=1", "heuristic=true", f"out={out}"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads(out.read_text())
+    assert r["episodes"] == 2 and r["heuristic"]["episodes"] == 2 and "wall_time_s" in r
+    assert "actor at 200 frames" in proc.stdout and "heuristic (superior)" in proc.stdout
+    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={tmp_path}"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "no config.yaml" in proc.stderr
