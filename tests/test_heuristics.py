@@ -123,3 +123,14 @@ def test_compiled_core_gives_the_same_actions_and_phases():
     torch.testing.assert_close(fused["action"], eager["action"], rtol=0, atol=1e-6)
     assert torch.equal(fused["heuristic_phase"], eager["heuristic_phase"])
     assert pickle.loads(pickle.dumps(h))._compiled_core is None  # picklable for ParallelEnv
+
+
+def test_compile_core_asks_inductor_for_the_vectorized_loop(monkeypatch):
+    seen = {}
+    monkeypatch.setattr(torch, "compile", lambda fn, **kw: seen.setdefault("kw", kw) and fn)
+    make_heuristic("FetchPush-v4").compile_core(dynamic=False)
+    assert seen.pop("kw") == {"dynamic": False, "options": {"cpp.enable_tiling_heuristics": False}}
+    make_heuristic("FetchPush-v4").compile_core(options={"cpp.enable_tiling_heuristics": True, "max_autotune": False})
+    assert seen.pop("kw")["options"] == {"cpp.enable_tiling_heuristics": True, "max_autotune": False}  # the user's wins
+    make_heuristic("FetchPush-v4").compile_core(mode="reduce-overhead")  # torch.compile refuses mode + options
+    assert seen.pop("kw") == {"mode": "reduce-overhead"}

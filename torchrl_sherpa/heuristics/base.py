@@ -21,6 +21,14 @@ from torchrl_sherpa.heuristics.coords import phase_of
 __all__ = ["Heuristic", "RuleHeuristic", "move_towards", "exclusive"]
 
 
+def _has_inductor_option(section: str, name: str) -> bool:
+    try:
+        from torch._inductor import config
+    except ImportError:  # pragma: no cover - torch without Inductor
+        return False
+    return hasattr(getattr(config, section, None), name)
+
+
 def move_towards(
     pos: torch.Tensor, target: torch.Tensor, gain: float, max_speed: float = 1.0
 ) -> torch.Tensor:
@@ -102,9 +110,9 @@ class Heuristic(TensorDictModuleBase):
         (``benchmarks/heuristic_cost.py``). The first call per input shape compiles (seconds;
         needs a C++ compiler on CPU). Outputs are unchanged. On CPU the kernel is one vectorized
         loop over the batch (the built-in rules are per coordinate, :mod:`~torchrl_sherpa.heuristics.coords`):
-        unless ``mode`` is given, ``options`` gets ``cpp.enable_tiling_heuristics=False``, because
-        Inductor's heuristic would otherwise keep a loop with more than 35 strided loads (every
-        column read from the ``[B, D]`` observation is one) scalar.
+        unless ``mode`` is given, ``options`` gets ``cpp.enable_tiling_heuristics=False`` (where
+        this torch has it), because Inductor's heuristic would otherwise keep a loop with 35 or
+        more strided loads (every column read from the ``[B, D]`` observation is one) scalar.
 
         All heuristics share the code object of ``_core`` (and one ``_step`` per class), and
         Dynamo compiles one code object at most ``torch._dynamo.config.recompile_limit`` times
@@ -112,9 +120,9 @@ class Heuristic(TensorDictModuleBase):
         more than 8 heuristics in one process makes the later ones slower than eager. Call
         :func:`torch._dynamo.reset` between them (``benchmarks/heuristic_cost.py`` does).
         """
-        if "mode" not in compile_kwargs:
-            # the rules read a few strided columns per coordinate; Inductor's CPU heuristic gives
-            # up SIMD past 35 such loads, though the vectorized loop is still ~2x faster here
+        if "mode" not in compile_kwargs and _has_inductor_option("cpp", "enable_tiling_heuristics"):
+            # each coordinate is a strided column of the observation; Inductor's CPU heuristic
+            # drops SIMD at 35 strided loads, though the vectorized loop is ~1.5-2x faster here
             options = dict(compile_kwargs.pop("options", None) or {})
             options.setdefault("cpp.enable_tiling_heuristics", False)
             compile_kwargs["options"] = options
