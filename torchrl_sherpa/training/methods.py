@@ -40,7 +40,10 @@ from torchrl_sherpa.training.factories import (
     make_td3_loss,
 )
 
-__all__ = ["LEARNING_METHODS", "LinearDecay", "MethodParts", "build_method", "default_target_update"]
+__all__ = [
+    "LEARNING_METHODS", "LinearDecay", "MethodParts", "build_method", "default_target_update",
+    "make_actor_and_losses", "uses_td3",
+]
 
 #: methods that learn (``heuristic`` is the seventh, learning-free, method)
 LEARNING_METHODS = ("sherpa", "herpa", "rlingua", "sac_her", "td3_her")
@@ -115,6 +118,44 @@ def _her_replay(cfg: DictConfig, generator: torch.Generator) -> HERReplay:
     )
 
 
+def uses_td3(cfg: DictConfig) -> bool:
+    """Whether ``cfg.method`` learns a TD3 agent (``td3_her``, ``rlingua`` with ``rlingua.base=td3``)."""
+    return cfg.method == "td3_her" or (cfg.method == "rlingua" and cfg.rlingua.base == "td3")
+
+
+def make_actor_and_losses(
+    cfg: DictConfig,
+    env: EnvBase,
+    device: torch.device | str = "cpu",
+    fit_norms: Callable[[list[nn.Module], float], int] | None = None,
+) -> tuple[nn.Module, LossModule, LossModule, int]:
+    """The method's actor, its base loss (SAC or TD3) and the loss it trains (RLingua's imitation
+    term on top of the base loss); what :func:`build_method` trains and what
+    :func:`~torchrl_sherpa.training.load_actor` rebuilds to load a checkpoint into.
+
+    Returns:
+        ``(actor, base_loss, loss, norm_frames)``; ``norm_frames`` is what ``fit_norms`` used (0
+        without it). See :func:`build_method` for ``fit_norms``.
+    """
+    hidden, act, obs_norm = tuple(cfg.network.hidden), cfg.network.activation, bool(cfg.network.obs_norm)
+    qvalue = make_qvalue(env, hidden, act, device=device, obs_norm=obs_norm)
+    td3 = uses_td3(cfg)
+    actor = (make_td3_actor if td3 else make_sac_actor)(env, hidden, act, device=device, obs_norm=obs_norm)
+    norm_frames = 0
+    if fit_norms is not None:  # before the loss copies the networks
+        norm_frames = fit_norms([actor, qvalue], 0.0 if cfg.method in ("sac_her", "td3_her") else 0.5)
+    if td3:
+        base_loss = make_td3_loss(
+            actor, qvalue, env, gamma=cfg.optim.gamma, policy_noise=cfg.td3.policy_noise, noise_clip=cfg.td3.noise_clip
+        )
+    else:
+        base_loss = make_sac_loss(actor, qvalue, gamma=cfg.optim.gamma, alpha_init=cfg.optim.alpha_init)
+    loss = base_loss
+    if cfg.method == "rlingua":
+        loss = ImitationRegularizedLoss(base_loss, actor, weight=float(cfg.rlingua.imitation_weight))
+    return actor, base_loss, loss, norm_frames
+
+
 def build_method(
     cfg: DictConfig,
     env: EnvBase,
@@ -137,28 +178,15 @@ def build_method(
     method = cfg.method
     if method not in LEARNING_METHODS:
         raise ValueError(f"build_method: {method!r} is not a learning method ({', '.join(LEARNING_METHODS)}).")
-    hidden = tuple(cfg.network.hidden)
-    act = cfg.network.activation
-    obs_norm = bool(cfg.network.obs_norm)
-    gamma = cfg.optim.gamma
-    qvalue = make_qvalue(env, hidden, act, device=device, obs_norm=obs_norm)
+    actor, base_loss, loss, norm_frames = make_actor_and_losses(cfg, env, device, fit_norms)
     max_steps = task_spec(cfg.env.task).max_episode_steps
-
-    use_td3 = method == "td3_her" or (method == "rlingua" and cfg.rlingua.base == "td3")
-    make_actor = make_td3_actor if use_td3 else make_sac_actor
-    actor = make_actor(env, hidden, act, device=device, obs_norm=obs_norm)
-    norm_frames = 0
-    if fit_norms is not None:
-        norm_frames = fit_norms([actor, qvalue], 0.0 if method in ("sac_her", "td3_her") else 0.5)
-    if use_td3:
+    if uses_td3(cfg):
         explore = make_td3_exploration(actor, env, sigma=cfg.td3.exploration_noise)
-        base_loss = make_td3_loss(
-            actor, qvalue, env, gamma=gamma, policy_noise=cfg.td3.policy_noise, noise_clip=cfg.td3.noise_clip
-        )
         delayed = {"loss_actor": int(cfg.td3.policy_delay)}
+        if method == "rlingua":  # the imitation term belongs to the (delayed) actor update
+            delayed["loss_imitation"] = delayed["loss_actor"]
     else:
         explore = actor  # SAC explores by sampling its own distribution
-        base_loss = make_sac_loss(actor, qvalue, gamma=gamma, alpha_init=cfg.optim.alpha_init)
         delayed = {}
 
     if method == "sherpa":
@@ -187,11 +215,6 @@ def build_method(
     else:
         replay = _her_replay(cfg, rb_generator)
 
-    loss: LossModule = base_loss
-    if method == "rlingua":
-        loss = ImitationRegularizedLoss(base_loss, actor, weight=float(cfg.rlingua.imitation_weight))
-        if delayed:  # the imitation term belongs to the (delayed) actor update
-            delayed["loss_imitation"] = delayed["loss_actor"]
     return MethodParts(
         actor=actor,
         policy=policy,

@@ -45,9 +45,10 @@ def _latest_checkpoint(run_dir: Path) -> Path:
 def load_actor(run_dir: str | os.PathLike, env, device: str = "cpu", checkpoint: str | os.PathLike | None = None):
     """The actor of a run with the weights (and input normaliser) of a checkpoint.
 
-    Builds the method's actor and loss as training did (SAC, or TD3 for ``td3_her`` and
-    ``rlingua.base=td3``; RLingua's imitation wrapper included) and loads the checkpoint's loss
-    state into them. ``checkpoint``: a ``ckpt_*`` directory; default: the run's latest.
+    Builds the method's actor and loss as training does
+    (:func:`~torchrl_sherpa.training.methods.make_actor_and_losses`: SAC, or TD3 for ``td3_her``
+    and ``rlingua.base=td3``, RLingua's imitation wrapper included) and loads the checkpoint's
+    loss state into them. ``checkpoint``: a ``ckpt_*`` directory; default: the run's latest.
 
     Returns:
         ``(actor, frames)``: the actor in eval mode and the env frames the checkpoint was taken at.
@@ -57,25 +58,12 @@ def load_actor(run_dir: str | os.PathLike, env, device: str = "cpu", checkpoint:
         ValueError: the run is ``method=heuristic`` (no actor).
     """
     from torchrl_sherpa.checkpoint import load_checkpoint
-    from torchrl_sherpa.objectives import ImitationRegularizedLoss
-    from torchrl_sherpa.training.factories import (
-        make_qvalue, make_sac_actor, make_sac_loss, make_td3_actor, make_td3_loss,
-    )
+    from torchrl_sherpa.training.methods import make_actor_and_losses
 
     run_dir = Path(run_dir)
     cfg = _run_config(run_dir)
     checkpoint = _latest_checkpoint(run_dir) if checkpoint is None else checkpoint
-    hidden, act, norm = tuple(cfg.network.hidden), cfg.network.activation, bool(cfg.network.obs_norm)
-    use_td3 = cfg.method == "td3_her" or (cfg.method == "rlingua" and cfg.rlingua.base == "td3")
-    qvalue = make_qvalue(env, hidden, act, device=device, obs_norm=norm)
-    if use_td3:
-        actor = make_td3_actor(env, hidden, act, device=device, obs_norm=norm)
-        loss = make_td3_loss(actor, qvalue, env, gamma=cfg.optim.gamma)
-    else:
-        actor = make_sac_actor(env, hidden, act, device=device, obs_norm=norm)
-        loss = make_sac_loss(actor, qvalue, gamma=cfg.optim.gamma, alpha_init=cfg.optim.alpha_init)
-    if cfg.method == "rlingua":
-        loss = ImitationRegularizedLoss(loss, actor, weight=float(cfg.rlingua.imitation_weight))
+    actor, _, loss, _ = make_actor_and_losses(cfg, env, device)
     state = load_checkpoint(checkpoint)
     loss.load_state_dict(state["loss"])
     actor.eval()
