@@ -150,28 +150,55 @@ def profile(run, task: str, n: int = 200) -> dict:
             "sac_update_512_default_adam": plain_ms}
 
 
-def update_matmul_gflop(run) -> float:
-    """Matrix-multiply FLOPs (aten mm/addmm/bmm/baddbmm, 2 per multiply-add) of one SAC update
-    (loss + backward) on a sampled batch, counted by a dispatch mode."""
+def update_matmuls(run) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
+    """Every matrix multiply (aten mm/addmm/bmm/baddbmm) of one SAC update (loss + backward) on
+    a sampled batch, as (op, left operand, right operand), recorded by a dispatch mode."""
     from torch.utils._python_dispatch import TorchDispatchMode
 
-    class _CountMatmuls(TorchDispatchMode):
-        flops = 0
+    class _RecordMatmuls(TorchDispatchMode):
+        def __init__(self):
+            super().__init__()
+            self.ops = []
 
         def __torch_dispatch__(self, func, types, args=(), kwargs=None):
             name = func.overloadpacket.__name__
             if name in ("mm", "bmm", "addmm", "baddbmm"):
                 a, b = (args[1], args[2]) if name in ("addmm", "baddbmm") else (args[0], args[1])
-                self.flops += 2 * a.numel() * b.shape[-1]
+                self.ops.append((name, a.detach(), b.detach()))
             return func(*args, **(kwargs or {}))
 
     batch = run.replay.sample()
-    counter = _CountMatmuls()
-    with counter:
+    recorder = _RecordMatmuls()
+    with recorder:
         losses = run.loss(batch)
         sum(v for k, v in losses.items() if k.startswith("loss")).backward()
     run.optimizer.zero_grad(set_to_none=True)
-    return counter.flops / 1e9
+    return recorder.ops
+
+
+def update_matmul_gflop(run) -> float:
+    """Matrix-multiply FLOPs (2 per multiply-add) of one SAC update (loss + backward)."""
+    return sum(2 * a.numel() * b.shape[-1] for _, a, b in update_matmuls(run)) / 1e9
+
+
+def matmul_floor_ms(run, repeats: int = 30) -> float:
+    """The update's matrix multiplies alone, replayed back to back on copies of their operands
+    (same shapes and memory layouts), in ms: the least time any implementation of this update
+    at fp32 needs on this machine (median of ``repeats``)."""
+    ops = []
+    for name, a, b in update_matmuls(run):
+        # clone keeps a dense operand's strides (a transposed weight stays transposed)
+        a2, b2 = a.clone(), b.clone()
+        ops.append((torch.bmm if name in ("bmm", "baddbmm") else torch.mm, a2, b2))
+    for f, a, b in ops:  # warm-up
+        f(a, b)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for f, a, b in ops:
+            f(a, b)
+        times.append(time.perf_counter() - t)
+    return 1e3 * sorted(times)[len(times) // 2]
 
 
 def sb3(task: str, steps: int, learning_starts: int, seed: int = 0) -> dict:
@@ -214,6 +241,7 @@ def main() -> None:
     run = r_ours.pop("run")
     prof = profile(run, a.task)
     gflop = update_matmul_gflop(run)
+    floor_ms = matmul_floor_ms(run)
     r_sb3 = sb3(a.task, a.steps, a.learning_starts)
     ratio = r_ours["steps_per_s"] / r_sb3["steps_per_s"]
     out = {
@@ -221,8 +249,12 @@ def main() -> None:
         f"{torch.get_num_threads()} torch threads", "torch": torch.__version__,
         "ours_steps_per_s": r_ours["steps_per_s"], "sb3_steps_per_s": r_sb3["steps_per_s"], "ratio": ratio,
         "in_loop_ms_per_step": r_ours["in_loop_ms_per_step"], "isolated_ms": prof,
-        "update_matmul_gflop": gflop,
+        "update_matmul_gflop": gflop, "update_matmul_floor_ms": floor_ms,
+        # the loop's best case: the update's matmuls at this machine's speed plus one env step,
+        # nothing else (no actor, heuristic, sampling, Adam, element-wise ops or Python)
+        "ceiling_steps_per_s": 1e3 / (floor_ms + prof["env_step"]),
     }
+    out["ceiling_ratio_vs_sb3"] = out["ceiling_steps_per_s"] / r_sb3["steps_per_s"]
     loop_ms = 1e3 / r_ours["steps_per_s"]
     print(f"torchrl_sherpa SHERPA: {r_ours['steps_per_s']:.1f} env-steps/s ({loop_ms:.1f} ms/step)")
     print(f"SB3 SAC+HER:           {r_sb3['steps_per_s']:.1f} env-steps/s")
@@ -234,7 +266,10 @@ def main() -> None:
     for k, v in prof.items():
         print(f"  {k:28s} {v:7.2f}")
     print(f"matmul work of one update: {gflop:.2f} GFLOP "
-          f"({gflop / prof['sac_update_512']:.0f} GFLOP/s at the isolated update's time)")
+          f"({1e3 * gflop / prof['sac_update_512']:.0f} GFLOP/s at the isolated update's time)")
+    print(f"the same matmuls alone:    {floor_ms:.1f} ms ({1e3 * gflop / floor_ms:.0f} GFLOP/s); with one env step "
+          f"and nothing else the loop would do {out['ceiling_steps_per_s']:.1f} env-steps/s, "
+          f"{out['ceiling_ratio_vs_sb3']:.2f}x SB3")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))
 
