@@ -183,8 +183,8 @@ def update_matmul_gflop(run) -> float:
 
 def matmul_floor_ms(run, repeats: int = 30) -> float:
     """The update's matrix multiplies alone, replayed back to back on copies of their operands
-    (same shapes and memory layouts), in ms: the least time any implementation of this update
-    at fp32 needs on this machine (median of ``repeats``)."""
+    (same shapes and memory layouts; addmm's bias add left out), in ms: what this update costs
+    at fp32 on this machine with these matmul kernels and nothing else (median of ``repeats``)."""
     ops = []
     for name, a, b in update_matmuls(run):
         # clone keeps a dense operand's strides (a transposed weight stays transposed)
