@@ -176,26 +176,24 @@ def update_matmuls(run) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
     return recorder.ops
 
 
-def update_matmul_gflop(run) -> float:
-    """Matrix-multiply FLOPs (2 per multiply-add) of one SAC update (loss + backward)."""
-    return sum(2 * a.numel() * b.shape[-1] for _, a, b in update_matmuls(run)) / 1e9
+def update_matmul_gflop(ops) -> float:
+    """Matrix-multiply FLOPs (2 per multiply-add) of the :func:`update_matmuls` of one update."""
+    return sum(2 * a.numel() * b.shape[-1] for _, a, b in ops) / 1e9
 
 
-def matmul_floor_ms(run, repeats: int = 30) -> float:
+def matmul_floor_ms(ops, repeats: int = 30) -> float:
     """The update's matrix multiplies alone, replayed back to back on copies of their operands
     (same shapes and memory layouts; addmm's bias add left out), in ms: what this update costs
     at fp32 on this machine with these matmul kernels and nothing else (median of ``repeats``)."""
-    ops = []
-    for name, a, b in update_matmuls(run):
-        # clone keeps a dense operand's strides (a transposed weight stays transposed)
-        a2, b2 = a.clone(), b.clone()
-        ops.append((torch.bmm if name in ("bmm", "baddbmm") else torch.mm, a2, b2))
-    for f, a, b in ops:  # warm-up
+    # the recorded operands are the update's own (dense strides kept: a transposed weight stays
+    # transposed); nothing writes to them here
+    calls = [(torch.bmm if name in ("bmm", "baddbmm") else torch.mm, a, b) for name, a, b in ops]
+    for f, a, b in calls:  # warm-up
         f(a, b)
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
-        for f, a, b in ops:
+        for f, a, b in calls:
             f(a, b)
         times.append(time.perf_counter() - t)
     return 1e3 * sorted(times)[len(times) // 2]
@@ -240,8 +238,9 @@ def main() -> None:
     r_ours = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch)
     run = r_ours.pop("run")
     prof = profile(run, a.task)
-    gflop = update_matmul_gflop(run)
-    floor_ms = matmul_floor_ms(run)
+    ops = update_matmuls(run)  # one recorded update serves both figures
+    gflop = update_matmul_gflop(ops)
+    floor_ms = matmul_floor_ms(ops)
     r_sb3 = sb3(a.task, a.steps, a.learning_starts)
     ratio = r_ours["steps_per_s"] / r_sb3["steps_per_s"]
     out = {
