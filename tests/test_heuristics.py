@@ -12,8 +12,9 @@ from torchrl_sherpa.heuristics import HEURISTICS, Heuristic, coords, exclusive, 
 from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
 
 # floors ~5 points below the rates measured on the same seeded episodes (seed 0, 10 envs: the
-# first 300 of the 500 episodes of docs/heuristics.md), for float differences between machines
-FLOORS = {  # measured on these 300 episodes (2026-12-14): 100, 100, 100, 35.3, 100, 94.7, 84.7, 80.7%
+# first 200 of the 500 episodes of docs/heuristics.md), for float differences between machines;
+# FetchSlide's sliding is the least reproducible, its floor is ~10 points below
+FLOORS = {  # measured on these 200 episodes (2026-12-16): 100, 100, 100, 39.5, 100, 94.5, 85.5, 79.5%
     ("FetchReach-v4", "superior"): 0.95,
     ("FetchPush-v4", "superior"): 0.95,
     ("FetchPickAndPlace-v4", "superior"): 0.95,
@@ -23,11 +24,12 @@ FLOORS = {  # measured on these 300 episodes (2026-12-14): 100, 100, 100, 35.3, 
     ("PandaPickAndPlace-v3", "superior"): 0.80,
     ("PandaStack-v3", "superior"): 0.75,
 }
+FLOOR_EPISODES = 200  # 300 until 2026-12-16: the floors were a third of CI's time on a slow host
 
 
 @pytest.mark.parametrize("task,variant", sorted(FLOORS))
 def test_success_floor(task, variant):
-    rate = evaluate_heuristic(task, variant, episodes=300, seed=0, num_envs=10)["success"]
+    rate = evaluate_heuristic(task, variant, episodes=FLOOR_EPISODES, seed=0, num_envs=10)["success"]
     print(f"{task} {variant}: {rate:.3f}")
     assert rate >= FLOORS[(task, variant)], rate
 

@@ -148,6 +148,7 @@ def test_tiny_run_writes_summary_logs_and_checkpoint(tmp_path):
     for key in ("task", "method", "seed", "total_frames", "eval_curve", "max_success", "auc", "wall_time_s"):
         assert key in summary
     assert summary["total_frames"] == 200
+    assert summary["stopped_at_success"] is None  # eval.stop_at_success=null: every frame is run
     assert summary["updates"] > 0  # at least one real SAC update happened
     assert summary["updates"] == 200 - 100 + 10  # one per frame from the batch where 100 are stored
     assert summary["eval_curve"]["frames"][0] == 0 and summary["eval_curve"]["frames"][-1] == 200
@@ -196,14 +197,34 @@ def test_recipe_cli_runs_and_prints_run_dir(tmp_path):
 
 @pytest.mark.slow
 def test_sherpa_learns_fetch_reach_within_5000_steps(tmp_path):
-    """The one real learning test: >= 90% eval success within 5,000 env steps."""
+    """The one real learning test: >= 90% eval success within 5,000 env steps.
+
+    The run stops at its first evaluation at >= 90% (eval.stop_at_success): what the test asks
+    is decided there, and the rest of the 5,000 steps would only cost CI time.
+    """
     cfg = cfg_with(
         "env.task=FetchReach-v4", "collector.total_frames=5000", "eval.every_frames=500",
-        "logger.backend=none", "progress_bar=false", "seed=0",
+        "eval.stop_at_success=0.9", "logger.backend=none", "progress_bar=false", "seed=0",
     )
     summary = train(cfg, tmp_path)
     assert summary["total_frames"] <= 5000
     assert summary["max_success"] >= 90.0, summary["eval_curve"]
+    # the stop came at the evaluation that first reached 90%, and only there
+    frames, success = summary["eval_curve"]["frames"], summary["eval_curve"]["success"]
+    assert success[-1] >= 0.9 and all(s < 0.9 for s in success[:-1]), summary["eval_curve"]
+    assert summary["stopped_at_success"] == frames[-1] <= summary["total_frames"] < frames[-1] + 10
+
+
+def test_stop_at_success_completes_the_run_at_the_first_evaluation_that_reaches_it(tmp_path):
+    # 0.0 is reached by the untrained actor's evaluation at frame 0: one batch, then a complete run
+    summary = train(cfg_with(*TINY, "eval.stop_at_success=0.0"), tmp_path)
+    assert summary["stopped_at_success"] == 0
+    assert summary["eval_curve"]["frames"] == [0]
+    assert summary["total_frames"] == 10  # the batch in flight is finished (frames_per_batch=10)
+    assert (tmp_path / "summary.json").is_file() and (tmp_path / "checkpoints" / "ckpt_000000000010").is_dir()
+    for bad in ("1.5", "-0.1", "true"):
+        with pytest.raises(ValueError, match="stop_at_success"):
+            train(cfg_with(*TINY, f"eval.stop_at_success={bad}"), tmp_path / "bad")
 
 
 def test_phase_reward_and_user_heuristic_runs(tmp_path):

@@ -86,6 +86,9 @@ eval:
   num_envs: 5
   heuristic_baseline: true   # also evaluate the heuristic alone once, for the summary
   video_every: 0             # an eval episode as GIF in videos/ (and to W&B) every N evaluations; 0 = off
+  # stop (complete, summary.json written) at the first evaluation with success >= this rate in
+  # [0, 1]; null = run all collector.total_frames. The summary's AUC then covers the frames run.
+  stop_at_success: null
 
 checkpoint:
   every_frames: 10_000

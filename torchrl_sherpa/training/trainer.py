@@ -161,6 +161,12 @@ class EvalHook:
 
     Registered at ``post_steps_log``. Keeps the curve ``[(frames, success), ...]``, logs
     ``eval/success`` at the exact frame count, and shows the latest value on the Trainer's bar.
+    With ``stop_at`` set, the first evaluation whose success is ``>= stop_at`` asks the Trainer to
+    stop (``Trainer.request_stop``) and records its frame count in ``stopped_at``.
+
+    Examples:
+        >>> hook = EvalHook(env, actor, every_frames=500, episodes=20, max_steps=50, stop_at=0.9)  # doctest: +SKIP
+        >>> hook.register(trainer)  # doctest: +SKIP
     """
 
     def __init__(
@@ -171,9 +177,12 @@ class EvalHook:
         episodes: int,
         max_steps: int,
         logger=None,
+        stop_at: float | None = None,
     ) -> None:
         if every_frames < 1 or episodes < 1:
             raise ValueError("eval.every_frames and eval.episodes must be >= 1.")
+        if stop_at is not None and not 0.0 <= stop_at <= 1.0:
+            raise ValueError(f"eval.stop_at_success={stop_at!r}: use a success rate in [0, 1] or null.")
         self.env = env
         self.actor = actor
         self.every_frames = int(every_frames)
@@ -185,6 +194,8 @@ class EvalHook:
         self.trainer: Trainer | None = None
         self.seconds = 0.0
         self.callbacks: list = []  # callback(frames, success) after each evaluation (VideoHook)
+        self.stop_at = None if stop_at is None else float(stop_at)
+        self.stopped_at: int | None = None  # frames of the evaluation that reached stop_at
 
     def evaluate(self, frames: int) -> float:
         t0 = time.perf_counter()
@@ -200,6 +211,10 @@ class EvalHook:
         log.info("frames %d: eval success %.3f", frames, success)
         for callback in self.callbacks:
             callback(int(frames), success)
+        if self.stop_at is not None and self.stopped_at is None and success >= self.stop_at:
+            self.stopped_at = int(frames)
+            if trainer is not None:
+                trainer.request_stop(f"eval success {success:.3f} >= eval.stop_at_success={self.stop_at}")
         return success
 
     def __call__(self, batch: TensorDictBase | None) -> None:
@@ -220,11 +235,12 @@ class EvalHook:
         trainer.register_op("post_steps_log", self)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"curve": list(self.curve), "next_eval": self.next_eval}
+        return {"curve": list(self.curve), "next_eval": self.next_eval, "stopped_at": self.stopped_at}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.curve = [tuple(x) for x in state["curve"]]
         self.next_eval = int(state["next_eval"])
+        self.stopped_at = state.get("stopped_at")  # absent in older checkpoints
 
 
 @dataclass
@@ -277,6 +293,9 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if cfg.collector.total_frames < cfg.collector.frames_per_batch:
         raise ValueError("collector.total_frames must be >= collector.frames_per_batch.")
+    stop_at = cfg.eval.get("stop_at_success")
+    if stop_at is not None and (isinstance(stop_at, bool) or not 0.0 <= float(stop_at) <= 1.0):
+        raise ValueError(f"eval.stop_at_success={stop_at!r}: use a success rate in [0, 1] or null.")
 
 
 def make_task_heuristic(cfg: DictConfig):
@@ -399,7 +418,10 @@ def build_run(
     replay.register(trainer)
     # once per gradient step (the Trainer's TargetNetUpdaterHook would step once per batch)
     trainer.register_op("post_optim", target_updater.step)
-    eval_hook = EvalHook(eval_env, actor, cfg.eval.every_frames, cfg.eval.episodes, max_steps, logger)
+    eval_hook = EvalHook(
+        eval_env, actor, cfg.eval.every_frames, cfg.eval.episodes, max_steps, logger,
+        stop_at=cfg.eval.get("stop_at_success"),
+    )
     eval_hook.register(trainer)
     if cfg.eval.get("video_every", 0):
         from torchrl_sherpa.video import VideoHook
@@ -617,12 +639,14 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
             run.eval_env, run.heuristic, cfg.eval.episodes, spec.max_episode_steps
         )
     stopped = None
-    if run.trainer.collected_frames < cfg.collector.total_frames:
+    if run.trainer.collected_frames < cfg.collector.total_frames and run.eval_hook.stopped_at is None:
         # an exception (e.g. NonFiniteLossError) propagates without a new checkpoint: the last
         # periodic one, written before the fault, stays the latest
         with run.trainer.stop_on_signal():
             run.trainer.train()
-        stopped = run.trainer._stop_reason if run.trainer._stop_training else None
+        # a stop the EvalHook asked for (eval.stop_at_success reached) completes the run
+        if run.trainer._stop_training and run.eval_hook.stopped_at is None:
+            stopped = run.trainer._stop_reason
     ckpt.save()
     if stopped:
         raise TrainingInterrupted(
@@ -642,6 +666,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike) -> dict[str, Any]:
         "phase_reward": bool(cfg.phase_reward),
         "seed": int(cfg.seed),
         "total_frames": int(run.trainer.collected_frames),
+        "stopped_at_success": run.eval_hook.stopped_at,
         "eval_curve": {"frames": frames, "success": succ},
         "max_success": 100.0 * max(succ) if succ else float("nan"),
         "final_success": 100.0 * succ[-1] if succ else float("nan"),
