@@ -273,6 +273,7 @@ def test_herpa_runs_with_stepwise_injection(tmp_path):
 def test_heuristic_method_writes_the_same_summary(tmp_path):
     summary = train(cfg_with(*TINY, "method=heuristic"), tmp_path)
     assert summary["method"] == "heuristic" and summary["updates"] == 0
+    assert summary["stopped_at_success"] is None  # the learners' summary keys, with nothing stopped
     assert summary["max_success"] == summary["heuristic_success"] == 100.0  # FetchReach heuristic
     assert summary["auc"] == pytest.approx(100.0)
     assert json.loads((tmp_path / "summary.json").read_text()) == summary

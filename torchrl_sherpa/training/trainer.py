@@ -587,7 +587,8 @@ def _heuristic_only(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     summary = {
         "task": cfg.env.task, "method": "heuristic", "label": "heuristic", "variant": cfg.heuristic.variant,
         "num_segments": None, "phase_reward": False, "seed": int(cfg.seed),
-        "total_frames": frames[-1], "eval_curve": {"frames": frames, "success": succ},
+        "total_frames": frames[-1], "stopped_at_success": None,
+        "eval_curve": {"frames": frames, "success": succ},
         "max_success": 100.0 * success, "final_success": 100.0 * success,
         "auc": auc(frames, succ), "heuristic_success": 100.0 * success, "norm_frames": 0,
         "resumed_from": None, "updates": 0, "skipped_updates": 0, "buffer_sizes": None,
