@@ -62,7 +62,10 @@ def evaluate_success(
         for _ in range(rounds):
             td = env.rollout(max_steps, policy, break_when_any_done=False, auto_reset=True)
             successes.append(episode_successes(td).reshape(-1).float())
-    return float(torch.cat(successes).mean())
+    wins = torch.cat(successes)
+    # the exact ratio (19/20 == 0.95), not a float32 mean (0.949999988), so that thresholds such
+    # as eval.stop_at_success=0.95 and the heuristic floors compare as written
+    return int(wins.sum().item()) / wins.numel()
 
 
 @torch.no_grad()
