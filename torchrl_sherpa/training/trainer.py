@@ -156,6 +156,12 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         self.updates = int(state_dict.get("updates", 0))
 
 
+def _check_stop_at(stop_at) -> None:
+    """``eval.stop_at_success``: null or a success rate in [0, 1] (a bool is refused)."""
+    if stop_at is not None and (isinstance(stop_at, bool) or not 0.0 <= float(stop_at) <= 1.0):
+        raise ValueError(f"eval.stop_at_success={stop_at!r}: use a success rate in [0, 1] or null.")
+
+
 class EvalHook:
     """Evaluates the actor alone, deterministically, every ``every_frames`` collected frames.
 
@@ -181,8 +187,7 @@ class EvalHook:
     ) -> None:
         if every_frames < 1 or episodes < 1:
             raise ValueError("eval.every_frames and eval.episodes must be >= 1.")
-        if stop_at is not None and not 0.0 <= stop_at <= 1.0:
-            raise ValueError(f"eval.stop_at_success={stop_at!r}: use a success rate in [0, 1] or null.")
+        _check_stop_at(stop_at)
         self.env = env
         self.actor = actor
         self.every_frames = int(every_frames)
@@ -293,9 +298,7 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if cfg.collector.total_frames < cfg.collector.frames_per_batch:
         raise ValueError("collector.total_frames must be >= collector.frames_per_batch.")
-    stop_at = cfg.eval.get("stop_at_success")
-    if stop_at is not None and (isinstance(stop_at, bool) or not 0.0 <= float(stop_at) <= 1.0):
-        raise ValueError(f"eval.stop_at_success={stop_at!r}: use a success rate in [0, 1] or null.")
+    _check_stop_at(cfg.eval.get("stop_at_success"))
 
 
 def make_task_heuristic(cfg: DictConfig):
