@@ -4,6 +4,8 @@ Plays the actor of the run's latest checkpoint (``checkpoint=<ckpt dir>`` for an
 and deterministic, on ``episodes`` seeded episodes; ``heuristic=true`` also plays the run's
 heuristic on the same episodes. Prints the rates with 95% Wilson intervals and writes them as
 JSON (``out=...``, default ``<run>/eval_<frames>frames_<episodes>ep_seed<seed>.json``).
+``outcomes=true`` also says how the episodes went: steps to success, discounted return (at
+``gamma=``, default the run's ``optim.gamma``), near misses, and per-episode figures in the JSON.
 """
 
 from __future__ import annotations
@@ -24,6 +26,13 @@ def _line(name: str, r: dict) -> str:
     return f"{name}: {100 * r['success']:.1f}% (95% CI {100 * lo:.1f}-{100 * hi:.1f}) over {r['episodes']} episodes"
 
 
+def _outcomes_line(o: dict) -> str:
+    steps = "-" if o["mean_steps_success"] is None else f"{o['mean_steps_success']:.1f}"
+    return (f"mean discounted return (gamma {o['gamma']}) {o['mean_discounted_return']:.2f}, "
+            f"steps to success {steps}, failures {o['failures']} ({o['near_misses']} came within "
+            f"{o['near']} of the goal)")
+
+
 @hydra.main(config_path="config", config_name="eval_run", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     if not cfg.run:
@@ -32,7 +41,8 @@ def main(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
     try:
         result = evaluate_run(cfg.run, cfg.episodes, seed=cfg.seed, num_envs=cfg.num_envs,
-                              checkpoint=cfg.checkpoint, heuristic=cfg.heuristic, device=cfg.device)
+                              checkpoint=cfg.checkpoint, heuristic=cfg.heuristic, device=cfg.device,
+                              outcomes=cfg.outcomes, gamma=cfg.gamma)
     except (FileNotFoundError, ValueError) as err:
         print(f"eval_run: {err}", file=sys.stderr)
         sys.exit(2)
@@ -41,8 +51,16 @@ def main(cfg: DictConfig) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     print(_line(f"{result['task']} {result['method']} actor at {result['frames']} frames", result))
+    if "outcomes" in result:
+        print("  " + _outcomes_line(result["outcomes"]))
     if "heuristic" in result:
         print(_line(f"{result['task']} heuristic ({result['heuristic']['variant']})", result["heuristic"]))
+        if "outcomes" in result["heuristic"]:
+            print("  " + _outcomes_line(result["heuristic"]["outcomes"]))
+    if "paired" in result:
+        p = result["paired"]
+        print(f"same episodes: both {p['both']}, actor only {p['actor_only']}, heuristic only "
+              f"{p['heuristic_only']}, neither {p['neither']}")
     print(f"-> {out}")
 
 

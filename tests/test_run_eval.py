@@ -43,6 +43,26 @@ def test_evaluate_run_plays_the_checkpoint_actor_and_the_heuristic(tiny_sweep):
     assert torch.equal(_first_weight(fresh), _first_weight(actor))  # deterministic load
 
 
+def test_evaluate_run_outcomes_pair_the_actor_and_the_heuristic_episode_by_episode(tiny_sweep):
+    run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0"
+    plain = evaluate_run(run, episodes=4, num_envs=2, heuristic=True)
+    r = evaluate_run(run, episodes=4, num_envs=2, heuristic=True, outcomes=True)
+    # the same episodes, the same rates as without outcomes
+    assert r["success"] == plain["success"] and r["heuristic"]["success"] == plain["heuristic"]["success"]
+    o, h = r["outcomes"], r["heuristic"]["outcomes"]
+    assert o["gamma"] == h["gamma"] == 0.95  # the run's optim.gamma
+    assert o["episodes"] == h["episodes"] == 4 and o["success"] == r["success"]
+    assert all(len(v) == 4 for v in o["per_episode"].values())
+    assert sum(o["per_episode"]["success"]) == round(4 * r["success"])
+    p = r["paired"]
+    assert sum(p.values()) == 4
+    assert p["both"] + p["actor_only"] == round(4 * r["success"])
+    assert p["both"] + p["heuristic_only"] == round(4 * r["heuristic"]["success"]) == 4
+    # FetchReach ends at the time limit: every episode is 50 steps long
+    assert set(o["per_episode"]["steps"]) == {50}
+    assert evaluate_run(run, episodes=2, num_envs=2, outcomes=True, gamma=0.5)["outcomes"]["gamma"] == 0.5
+
+
 @pytest.mark.parametrize("method", ["td3_her", "rlingua"])
 def test_load_actor_of_td3_and_rlingua_runs(tmp_path, method):
     train(cfg_with(*TINY, f"method={method}"), tmp_path)
@@ -70,11 +90,14 @@ def test_eval_run_cli_writes_json(tiny_sweep, tmp_path):
     run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed1"
     out = tmp_path / "eval.json"
     proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={run}", "episodes=2",
-                           "num_envs=1", "heuristic=true", f"out={out}"], capture_output=True, text=True, timeout=300)
+                           "num_envs=1", "heuristic=true", "outcomes=true", f"out={out}"],
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads(out.read_text())
     assert r["episodes"] == 2 and r["heuristic"]["episodes"] == 2 and "wall_time_s" in r
+    assert r["outcomes"]["episodes"] == 2 and sum(r["paired"].values()) == 2
     assert "actor at 200 frames" in proc.stdout and "heuristic (superior)" in proc.stdout
+    assert "mean discounted return (gamma 0.95)" in proc.stdout and "same episodes: both" in proc.stdout
     proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={tmp_path}"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "no config.yaml" in proc.stderr

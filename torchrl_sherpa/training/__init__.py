@@ -1,6 +1,12 @@
 """Assembly: factories, evaluation and the Trainer-based SHERPA run."""
 
-from torchrl_sherpa.training.evaluation import episode_successes, evaluate_success
+from torchrl_sherpa.training.evaluation import (
+    episode_outcomes,
+    episode_successes,
+    evaluate_outcomes,
+    evaluate_success,
+    summarize_outcomes,
+)
 from torchrl_sherpa.training.factories import (
     make_collector,
     make_logger,
@@ -35,7 +41,9 @@ __all__ = [
     "build_run",
     "register_resolvers",
     "run_label",
+    "episode_outcomes",
     "episode_successes",
+    "evaluate_outcomes",
     "evaluate_run",
     "evaluate_success",
     "load_actor",
@@ -46,6 +54,7 @@ __all__ = [
     "make_sac_actor",
     "make_sac_loss",
     "make_target_updater",
+    "summarize_outcomes",
     "train",
     "validate_config",
 ]

@@ -8,7 +8,7 @@ from torchrl.envs.utils import ExplorationType
 
 from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.heuristics import load_heuristic, make_heuristic, validate_heuristic
-from torchrl_sherpa.training.evaluation import evaluate_success
+from torchrl_sherpa.training.evaluation import evaluate_outcomes, evaluate_success, summarize_outcomes
 
 __all__ = ["evaluate_heuristic", "wilson_interval"]
 
@@ -32,9 +32,13 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 def evaluate_heuristic(
     task: str, variant: str = "superior", episodes: int = 500, seed: int = 0, num_envs: int = 10,
-    source: str | None = None,
+    source: str | None = None, outcomes_gamma: float | None = None,
 ) -> dict:
     """Success of the task's heuristic over ``episodes`` seeded episodes, with a 95% interval.
+
+    With ``outcomes_gamma`` set, the result also holds ``"outcomes"``: how the episodes went
+    (:func:`~torchrl_sherpa.training.evaluation.summarize_outcomes`, discounted returns at that
+    γ, plus ``"per_episode"`` lists in play order).
 
     Examples:
         >>> r = evaluate_heuristic("FetchReach-v4", episodes=4, num_envs=2)
@@ -50,11 +54,25 @@ def evaluate_heuristic(
         else:
             heuristic = make_heuristic(task, variant)
         n = math.ceil(episodes / num_envs) * num_envs
-        rate = evaluate_success(env, heuristic, n, spec.max_episode_steps, ExplorationType.RANDOM)
+        outcomes = None
+        if outcomes_gamma is None:
+            rate = evaluate_success(env, heuristic, n, spec.max_episode_steps, ExplorationType.RANDOM)
+        else:
+            outcomes = evaluate_outcomes(env, heuristic, n, spec.max_episode_steps, outcomes_gamma, ExplorationType.RANDOM)
+            rate = int(outcomes["success"].sum()) / outcomes.numel()
     finally:
         env.close()
     k = round(rate * n)
-    return {
+    result = {
         "task": task, "variant": "user" if source else variant, "source": source, "episodes": n,
         "seed": seed, "success": rate, "ci95": list(wilson_interval(k, n)),
     }
+    if outcomes is not None:
+        result["outcomes"] = outcomes_dict(outcomes, outcomes_gamma)
+    return result
+
+
+def outcomes_dict(outcomes, gamma: float) -> dict:
+    """:func:`~torchrl_sherpa.training.evaluation.summarize_outcomes` with ``gamma`` and the per-episode lists."""
+    return {"gamma": float(gamma), **summarize_outcomes(outcomes),
+            "per_episode": {k: v.tolist() for k, v in outcomes.items()}}

@@ -16,8 +16,8 @@ from pathlib import Path
 from torchrl.envs.utils import ExplorationType
 
 from torchrl_sherpa.envs import make_env, task_spec
-from torchrl_sherpa.training.evaluation import evaluate_success
-from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic, wilson_interval
+from torchrl_sherpa.training.evaluation import evaluate_outcomes, evaluate_success
+from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic, outcomes_dict, wilson_interval
 
 __all__ = ["load_actor", "evaluate_run"]
 
@@ -78,6 +78,8 @@ def evaluate_run(
     checkpoint: str | os.PathLike | None = None,
     heuristic: bool = False,
     device: str = "cpu",
+    outcomes: bool = False,
+    gamma: float | None = None,
 ) -> dict:
     """Success of a run's actor (deterministic, alone) over ``episodes`` seeded episodes, with a 95% interval.
 
@@ -87,10 +89,16 @@ def evaluate_run(
         seed, num_envs: the evaluation envs (``make_env(task, num_envs, seed)``).
         checkpoint: a ``ckpt_*`` directory; default: the latest.
         heuristic: also play the run's heuristic (its variant or user source) on the same episodes.
+        outcomes: also say how the episodes went (``"outcomes"``:
+            :func:`~torchrl_sherpa.training.evaluation.summarize_outcomes`, with per-episode lists),
+            for the heuristic too; with ``heuristic``, ``"paired"`` counts the episodes both, only
+            the actor and only the heuristic solved.
+        gamma: the discount of the outcomes' returns; default: the run's ``optim.gamma``.
 
     Returns:
         A dict: ``task``, ``method``, ``run``, ``checkpoint``, ``frames``, ``episodes``, ``seed``,
-        ``success``, ``ci95`` (and ``heuristic``: :func:`evaluate_heuristic`'s dict).
+        ``success``, ``ci95`` (and ``heuristic``: :func:`evaluate_heuristic`'s dict; ``outcomes``,
+        ``paired``).
 
     Examples:
         >>> r = evaluate_run("runs/FetchReach-v4/sherpa/superior/seed0", episodes=20)  # doctest: +SKIP
@@ -107,7 +115,13 @@ def evaluate_run(
     try:
         actor, frames = load_actor(run_dir, env, device=device, checkpoint=checkpoint)
         n = math.ceil(episodes / num_envs) * num_envs
-        rate = evaluate_success(env, actor, n, task_spec(task).max_episode_steps, ExplorationType.DETERMINISTIC)
+        max_steps = task_spec(task).max_episode_steps
+        if outcomes:
+            gamma = float(cfg.optim.gamma) if gamma is None else float(gamma)
+            played = evaluate_outcomes(env, actor, n, max_steps, gamma, ExplorationType.DETERMINISTIC)
+            rate = int(played["success"].sum()) / played.numel()
+        else:
+            rate = evaluate_success(env, actor, n, max_steps, ExplorationType.DETERMINISTIC)
     finally:
         env.close()
     k = round(rate * n)
@@ -115,8 +129,20 @@ def evaluate_run(
         "task": task, "method": cfg.method, "run": str(run_dir), "checkpoint": str(checkpoint), "frames": frames,
         "episodes": n, "seed": seed, "success": rate, "ci95": list(wilson_interval(k, n)),
     }
+    if outcomes:
+        result["outcomes"] = outcomes_dict(played, gamma)
     if heuristic:
         result["heuristic"] = evaluate_heuristic(
             task, cfg.heuristic.variant, n, seed=seed, num_envs=num_envs, source=cfg.heuristic.get("source"),
+            outcomes_gamma=gamma if outcomes else None,
         )
+    if outcomes and heuristic:
+        a = result["outcomes"]["per_episode"]["success"]
+        h = result["heuristic"]["outcomes"]["per_episode"]["success"]
+        result["paired"] = {
+            "both": sum(x and y for x, y in zip(a, h)),
+            "actor_only": sum(x and not y for x, y in zip(a, h)),
+            "heuristic_only": sum(y and not x for x, y in zip(a, h)),
+            "neither": sum(not x and not y for x, y in zip(a, h)),
+        }
     return result

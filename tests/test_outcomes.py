@@ -1,0 +1,94 @@
+"""How evaluation episodes went (``episode_outcomes``): steps, distances, discounted returns."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from mocks import make_mock_env
+from tensordict.nn import TensorDictModule
+
+from torchrl_sherpa.training.evaluation import (
+    episode_outcomes,
+    evaluate_outcomes,
+    evaluate_success,
+    summarize_outcomes,
+)
+
+
+class _ReachSome(torch.nn.Module):
+    """Moves to the goal at full speed in the first ``k`` envs of the batch, stands still in the rest."""
+
+    def __init__(self, k: int):
+        super().__init__()
+        self.k = k
+
+    def forward(self, pos, goal):
+        moves = (torch.arange(pos.shape[0]) < self.k).unsqueeze(-1)
+        return torch.where(moves, ((goal - pos) / 0.05).clamp(-1, 1), torch.zeros_like(pos))
+
+
+def _policy(k: int) -> TensorDictModule:
+    return TensorDictModule(_ReachSome(k), in_keys=["achieved_goal", "desired_goal"], out_keys=["action"])
+
+
+def _by_hand(rollout, i: int, gamma: float) -> dict:
+    """The first episode of env ``i`` of a rollout, walked step by step in plain Python."""
+    done = rollout["next", "done"][i].reshape(-1).tolist()
+    T = done.index(True) + 1 if True in done else len(done)
+    ag, dg = rollout["next", "achieved_goal"][i], rollout["next", "desired_goal"][i]
+    dists = [float((ag[t] - dg[t]).norm()) for t in range(T)]
+    ret, disc = 0.0, 1.0
+    for t in range(T):
+        ret += disc * float(rollout["next", "reward"][i, t])
+        disc *= gamma
+    return {"steps": T, "min": min(dists), "end": dists[-1], "return": ret,
+            "moved": float((ag[T - 1] - rollout["achieved_goal"][i, 0]).norm()),
+            "start": float((rollout["achieved_goal"][i, 0] - rollout["desired_goal"][i, 0]).norm()),
+            "success": bool(rollout["next", "is_success"][i, T - 1])}
+
+
+@pytest.mark.parametrize("gamma", [0.95, 0.5])
+def test_episode_outcomes_match_a_step_by_step_walk(gamma):
+    # envs end early at different steps (0 = at the time limit); after an early end the env is
+    # reset and plays on: those steps belong to the next episode and must not count
+    ends = [3, 0, 7, 0, 1, 12]
+    env = make_mock_env((6,), max_steps=15, terminate_at=ends)
+    td = env.rollout(15, _policy(4), break_when_any_done=False, auto_reset=True)
+    out = episode_outcomes(td, gamma)
+    assert out.batch_size == (6,)
+    for i, end in enumerate(ends):
+        ref = _by_hand(td, i, gamma)
+        assert int(out["steps"][i]) == ref["steps"] == (end or 15)
+        assert bool(out["success"][i]) == ref["success"]
+        for key, name in [("goal_distance_min", "min"), ("goal_distance_end", "end"), ("discounted_return", "return"),
+                          ("achieved_displacement", "moved"), ("goal_distance_start", "start")]:
+            assert float(out[key][i]) == pytest.approx(ref[name], abs=1e-5), (i, key)
+    # the envs that stand still never move and pay -1 on every step of their episode
+    for i in (4, 5):
+        assert float(out["achieved_displacement"][i]) == 0.0
+        assert float(out["discounted_return"][i]) == pytest.approx(-(1 - gamma ** (ends[i] or 15)) / (1 - gamma), rel=1e-5)
+    # the movers reached the goal within the time limit (env 1 and 3) and paid less than standing still
+    assert bool(out["success"][1]) and bool(out["success"][3])
+    assert float(out["discounted_return"][1]) > -(1 - gamma ** 15) / (1 - gamma)
+
+
+def test_evaluate_outcomes_plays_the_episodes_evaluate_success_plays():
+    policy = _policy(13)
+    rate = evaluate_success(make_mock_env((20,), max_steps=20), policy, 40, 20)
+    out = evaluate_outcomes(make_mock_env((20,), max_steps=20), policy, 40, 20, gamma=0.9)
+    assert out.batch_size == (40,)
+    assert int(out["success"].sum()) / 40 == rate == 26 / 40  # 13 of 20 each round, two rounds
+    s = summarize_outcomes(out, near=0.1)
+    assert s["episodes"] == 40 and s["success"] == rate and s["failures"] == 14
+    assert s["mean_discounted_return"] == pytest.approx(float(out["discounted_return"].double().mean()))
+    # the standing envs' closest distance is their start distance: near misses are those that start near
+    standing = ~out["success"]
+    assert s["near_misses"] == int((out["goal_distance_start"][standing] < 0.1).sum())
+    assert s["mean_steps_success"] == 20.0  # the mock does not end on success: every episode runs 20 steps
+
+
+def test_outcomes_refuse_a_discount_outside_0_1():
+    td = make_mock_env((2,), max_steps=3).rollout(3, _policy(2), break_when_any_done=False)
+    for bad in (1.5, -0.1):
+        with pytest.raises(ValueError, match="gamma"):
+            episode_outcomes(td, bad)
