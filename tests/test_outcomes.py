@@ -92,3 +92,12 @@ def test_outcomes_refuse_a_discount_outside_0_1():
     for bad in (1.5, -0.1):
         with pytest.raises(ValueError, match="gamma"):
             episode_outcomes(td, bad)
+
+
+def test_docstring_examples():
+    import doctest
+
+    from torchrl_sherpa.training import evaluation
+
+    result = doctest.testmod(evaluation, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0, result
