@@ -89,9 +89,11 @@ def test_evaluate_outcomes_plays_the_episodes_evaluate_success_plays():
 
 def test_outcomes_refuse_a_discount_outside_0_1():
     td = make_mock_env((2,), max_steps=3).rollout(3, _policy(2), break_when_any_done=False)
-    for bad in (1.5, -0.1):
+    for bad in (1.5, -0.1, True, "0.9"):
         with pytest.raises(ValueError, match="gamma"):
             episode_outcomes(td, bad)
+    with pytest.raises(ValueError, match="gamma"):  # refused before any episode is played
+        evaluate_outcomes(make_mock_env((2,), max_steps=3), _policy(2), 2, 3, gamma=2.0)
 
 
 def test_docstring_examples():

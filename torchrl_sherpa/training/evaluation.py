@@ -75,6 +75,11 @@ def evaluate_success(
     return int(wins.sum().item()) / wins.numel()
 
 
+def _check_gamma(gamma) -> None:
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 <= float(gamma) <= 1.0:
+        raise ValueError(f"gamma must be a number in [0, 1], got {gamma!r}.")
+
+
 def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
     """How the first episode of each env in a ``[num_envs, T]`` rollout went.
 
@@ -92,7 +97,6 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
 
     Examples:
         >>> from tensordict import TensorDict
-        >>> z = torch.zeros(1, 3, 1)
         >>> td = TensorDict({
         ...     "achieved_goal": torch.tensor([[[0.0], [1.0], [2.0]]]), "desired_goal": torch.full((1, 3, 1), 2.0),
         ...     "next": {"achieved_goal": torch.tensor([[[1.0], [2.0], [2.0]]]), "desired_goal": torch.full((1, 3, 1), 2.0),
@@ -102,8 +106,7 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
         >>> out["success"].tolist(), out["steps"].tolist(), out["goal_distance_start"].tolist(), out["discounted_return"].tolist()
         ([True], [2], [2.0], [-1.0])
     """
-    if not 0.0 <= float(gamma) <= 1.0:
-        raise ValueError(f"gamma must be in [0, 1], got {gamma!r}.")
+    _check_gamma(gamma)
     if rollout.ndim == 1:
         rollout = rollout.unsqueeze(0)
     batch = rollout.batch_size
@@ -161,6 +164,7 @@ def evaluate_outcomes(
         >>> out.batch_size, bool(out["success"].all())
         (torch.Size([4]), True)
     """
+    _check_gamma(gamma)  # before playing any episode
     n = env.batch_size.numel() if env.batch_size else 1
     rounds = max(1, math.ceil(num_episodes / n))
     outs = []
