@@ -101,6 +101,21 @@ class ConstantPolicy(TensorDictModule):
         super().__init__(_Const(), in_keys=["observation"], out_keys=["action"])
 
 
+class _ReachFirst(torch.nn.Module):
+    def __init__(self, k: int):
+        super().__init__()
+        self.k = k
+
+    def forward(self, pos, goal):
+        moves = (torch.arange(pos.shape[0]) < self.k).unsqueeze(-1)
+        return torch.where(moves, ((goal - pos) / 0.05).clamp(-1, 1), torch.zeros_like(pos))
+
+
+def reach_first(k: int) -> TensorDictModule:
+    """A policy for a ``[N]`` mock batch: envs ``0..k-1`` move to the goal at full speed, the rest stand still."""
+    return TensorDictModule(_ReachFirst(k), in_keys=["achieved_goal", "desired_goal"], out_keys=["action"])
+
+
 class BadHeuristic(TensorDictModuleBase):
     """A heuristic that misbehaves in a chosen way: ``"raise"``, ``"shape"`` or ``"nokey"``."""
 

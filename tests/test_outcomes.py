@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import pytest
-import torch
-from mocks import make_mock_env
-from tensordict.nn import TensorDictModule
+from mocks import make_mock_env, reach_first
 
 from torchrl_sherpa.training.evaluation import (
     episode_outcomes,
@@ -13,22 +11,6 @@ from torchrl_sherpa.training.evaluation import (
     evaluate_success,
     summarize_outcomes,
 )
-
-
-class _ReachSome(torch.nn.Module):
-    """Moves to the goal at full speed in the first ``k`` envs of the batch, stands still in the rest."""
-
-    def __init__(self, k: int):
-        super().__init__()
-        self.k = k
-
-    def forward(self, pos, goal):
-        moves = (torch.arange(pos.shape[0]) < self.k).unsqueeze(-1)
-        return torch.where(moves, ((goal - pos) / 0.05).clamp(-1, 1), torch.zeros_like(pos))
-
-
-def _policy(k: int) -> TensorDictModule:
-    return TensorDictModule(_ReachSome(k), in_keys=["achieved_goal", "desired_goal"], out_keys=["action"])
 
 
 def _by_hand(rollout, i: int, gamma: float) -> dict:
@@ -53,7 +35,7 @@ def test_episode_outcomes_match_a_step_by_step_walk(gamma):
     # reset and plays on: those steps belong to the next episode and must not count
     ends = [3, 0, 7, 0, 1, 12]
     env = make_mock_env((6,), max_steps=15, terminate_at=ends)
-    td = env.rollout(15, _policy(4), break_when_any_done=False, auto_reset=True)
+    td = env.rollout(15, reach_first(4), break_when_any_done=False, auto_reset=True)
     out = episode_outcomes(td, gamma)
     assert out.batch_size == (6,)
     for i, end in enumerate(ends):
@@ -73,7 +55,7 @@ def test_episode_outcomes_match_a_step_by_step_walk(gamma):
 
 
 def test_evaluate_outcomes_plays_the_episodes_evaluate_success_plays():
-    policy = _policy(13)
+    policy = reach_first(13)
     rate = evaluate_success(make_mock_env((20,), max_steps=20), policy, 40, 20)
     out = evaluate_outcomes(make_mock_env((20,), max_steps=20), policy, 40, 20, gamma=0.9)
     assert out.batch_size == (40,)
@@ -88,12 +70,12 @@ def test_evaluate_outcomes_plays_the_episodes_evaluate_success_plays():
 
 
 def test_outcomes_refuse_a_discount_outside_0_1():
-    td = make_mock_env((2,), max_steps=3).rollout(3, _policy(2), break_when_any_done=False)
+    td = make_mock_env((2,), max_steps=3).rollout(3, reach_first(2), break_when_any_done=False)
     for bad in (1.5, -0.1, True, "0.9"):
         with pytest.raises(ValueError, match="gamma"):
             episode_outcomes(td, bad)
     with pytest.raises(ValueError, match="gamma"):  # refused before any episode is played
-        evaluate_outcomes(make_mock_env((2,), max_steps=3), _policy(2), 2, 3, gamma=2.0)
+        evaluate_outcomes(make_mock_env((2,), max_steps=3), reach_first(2), 2, 3, gamma=2.0)
 
 
 def test_docstring_examples():

@@ -216,17 +216,11 @@ def test_sherpa_learns_fetch_reach_within_5000_steps(tmp_path):
 
 
 def test_eval_success_is_the_exact_ratio():
-    from mocks import make_mock_env
-    from tensordict.nn import TensorDictModule
+    from mocks import make_mock_env, reach_first
 
     from torchrl_sherpa.training.evaluation import evaluate_success
 
-    class ReachSome(torch.nn.Module):  # moves to the goal in envs 0..18, stands still in env 19
-        def forward(self, pos, goal):
-            moves = (torch.arange(pos.shape[0]) < 19).unsqueeze(-1)
-            return torch.where(moves, ((goal - pos) / 0.05).clamp(-1, 1), torch.zeros_like(pos))
-
-    policy = TensorDictModule(ReachSome(), in_keys=["achieved_goal", "desired_goal"], out_keys=["action"])
+    policy = reach_first(19)  # moves to the goal in envs 0..18, stands still in env 19
     rate = evaluate_success(make_mock_env((20,), max_steps=20), policy, 20, 20)
     assert rate == 0.95 and rate >= 0.95  # 19/20, not float32's 0.949999988
 

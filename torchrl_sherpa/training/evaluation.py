@@ -34,12 +34,28 @@ def episode_successes(rollout: TensorDictBase) -> torch.Tensor:
     """
     if rollout.ndim == 1:
         rollout = rollout.unsqueeze(0)
-    done = rollout.get(("next", "done")).reshape(*rollout.batch_size)
+    _, last = _first_episode(rollout)
     succ = rollout.get(("next", "is_success")).reshape(*rollout.batch_size)
+    return succ.gather(-1, last.unsqueeze(-1)).squeeze(-1)
+
+
+def _first_episode(rollout: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(steps, last)`` of a ``[..., T]`` rollout: the step indices and, per env, the index of
+    the first episode's last step (its first ``done``, or ``T - 1``)."""
+    done = rollout.get(("next", "done")).reshape(*rollout.batch_size)
     T = done.shape[-1]
     steps = torch.arange(T, device=done.device).expand_as(done)
-    last = torch.where(done, steps, torch.full_like(steps, T - 1)).min(-1).values
-    return succ.gather(-1, last.unsqueeze(-1)).squeeze(-1)
+    return steps, torch.where(done, steps, torch.full_like(steps, T - 1)).min(-1).values
+
+
+def _rounds(env: EnvBase, policy, num_episodes: int, max_steps: int, exploration: ExplorationType):
+    """The evaluation rollouts, ``[N, T]`` each: ``ceil(num_episodes / N)`` rounds, each
+    resetting all ``N`` envs of ``env`` and playing one episode in each."""
+    n = env.batch_size.numel() if env.batch_size else 1
+    with set_exploration_type(exploration):
+        for _ in range(max(1, math.ceil(num_episodes / n))):
+            td = env.rollout(max_steps, policy, break_when_any_done=False, auto_reset=True)
+            yield td.reshape(-1, td.shape[-1]) if td.ndim > 1 else td.unsqueeze(0)
 
 
 @torch.no_grad()
@@ -62,14 +78,7 @@ def evaluate_success(
         >>> evaluate_success(env, make_heuristic("FetchReach-v4"), 4, 50)
         1.0
     """
-    n = env.batch_size.numel() if env.batch_size else 1
-    rounds = max(1, math.ceil(num_episodes / n))
-    successes = []
-    with set_exploration_type(exploration):
-        for _ in range(rounds):
-            td = env.rollout(max_steps, policy, break_when_any_done=False, auto_reset=True)
-            successes.append(episode_successes(td).reshape(-1).float())
-    wins = torch.cat(successes)
+    wins = torch.cat([episode_successes(td) for td in _rounds(env, policy, num_episodes, max_steps, exploration)])
     # the exact ratio (19/20 == 0.95), not a float32 mean (0.949999988), so that thresholds such
     # as eval.stop_at_success=0.95 and the heuristic floors compare as written
     return int(wins.sum().item()) / wins.numel()
@@ -110,10 +119,7 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
     if rollout.ndim == 1:
         rollout = rollout.unsqueeze(0)
     batch = rollout.batch_size
-    done = rollout.get(("next", "done")).reshape(*batch)
-    T = done.shape[-1]
-    steps = torch.arange(T, device=done.device).expand_as(done)
-    last = torch.where(done, steps, torch.full_like(steps, T - 1)).min(-1).values
+    steps, last = _first_episode(rollout)
     in_episode = steps <= last.unsqueeze(-1)
     dist_next = (rollout.get(("next", "achieved_goal")) - rollout.get(("next", "desired_goal"))).norm(dim=-1)
     start = (rollout.get("achieved_goal")[..., 0, :] - rollout.get("desired_goal")[..., 0, :]).norm(dim=-1)
@@ -127,7 +133,7 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
     ret = (reward * discount * in_episode).sum(-1)
     return TensorDict(
         {
-            "success": episode_successes(rollout).bool(),
+            "success": rollout.get(("next", "is_success")).reshape(*batch).gather(-1, last.unsqueeze(-1)).squeeze(-1).bool(),
             "steps": last + 1,
             "goal_distance_start": start,
             "goal_distance_min": closest,
@@ -165,14 +171,18 @@ def evaluate_outcomes(
         (torch.Size([4]), True)
     """
     _check_gamma(gamma)  # before playing any episode
-    n = env.batch_size.numel() if env.batch_size else 1
-    rounds = max(1, math.ceil(num_episodes / n))
-    outs = []
-    with set_exploration_type(exploration):
-        for _ in range(rounds):
-            td = env.rollout(max_steps, policy, break_when_any_done=False, auto_reset=True)
-            outs.append(episode_outcomes(td.reshape(-1, td.shape[-1]) if td.ndim > 1 else td, gamma))
-    return torch.cat(outs)
+    return torch.cat([episode_outcomes(td, gamma) for td in _rounds(env, policy, num_episodes, max_steps, exploration)])
+
+
+def evaluate(
+    env: EnvBase, policy, num_episodes: int, max_steps: int, exploration: ExplorationType, gamma: float | None = None,
+) -> tuple[float, TensorDict | None]:
+    """``(success rate, outcomes)``: :func:`evaluate_success` when ``gamma`` is None (outcomes
+    None), else :func:`evaluate_outcomes` at that ``gamma`` and its exact success ratio."""
+    if gamma is None:
+        return evaluate_success(env, policy, num_episodes, max_steps, exploration), None
+    outcomes = evaluate_outcomes(env, policy, num_episodes, max_steps, gamma, exploration)
+    return int(outcomes["success"].sum()) / outcomes.numel(), outcomes
 
 
 def summarize_outcomes(outcomes: TensorDictBase, near: float = 0.1) -> dict:

@@ -8,7 +8,7 @@ from torchrl.envs.utils import ExplorationType
 
 from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.heuristics import load_heuristic, make_heuristic, validate_heuristic
-from torchrl_sherpa.training.evaluation import evaluate_outcomes, evaluate_success, summarize_outcomes
+from torchrl_sherpa.training.evaluation import evaluate, summarize_outcomes
 
 __all__ = ["evaluate_heuristic", "wilson_interval"]
 
@@ -54,12 +54,7 @@ def evaluate_heuristic(
         else:
             heuristic = make_heuristic(task, variant)
         n = math.ceil(episodes / num_envs) * num_envs
-        outcomes = None
-        if outcomes_gamma is None:
-            rate = evaluate_success(env, heuristic, n, spec.max_episode_steps, ExplorationType.RANDOM)
-        else:
-            outcomes = evaluate_outcomes(env, heuristic, n, spec.max_episode_steps, outcomes_gamma, ExplorationType.RANDOM)
-            rate = int(outcomes["success"].sum()) / outcomes.numel()
+        rate, outcomes = evaluate(env, heuristic, n, spec.max_episode_steps, ExplorationType.RANDOM, outcomes_gamma)
     finally:
         env.close()
     k = round(rate * n)

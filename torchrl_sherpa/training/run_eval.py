@@ -16,7 +16,7 @@ from pathlib import Path
 from torchrl.envs.utils import ExplorationType
 
 from torchrl_sherpa.envs import make_env, task_spec
-from torchrl_sherpa.training.evaluation import evaluate_outcomes, evaluate_success
+from torchrl_sherpa.training.evaluation import evaluate
 from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic, outcomes_dict, wilson_interval
 
 __all__ = ["load_actor", "evaluate_run"]
@@ -115,13 +115,10 @@ def evaluate_run(
     try:
         actor, frames = load_actor(run_dir, env, device=device, checkpoint=checkpoint)
         n = math.ceil(episodes / num_envs) * num_envs
-        max_steps = task_spec(task).max_episode_steps
-        if outcomes:
-            gamma = float(cfg.optim.gamma) if gamma is None else float(gamma)
-            played = evaluate_outcomes(env, actor, n, max_steps, gamma, ExplorationType.DETERMINISTIC)
-            rate = int(played["success"].sum()) / played.numel()
-        else:
-            rate = evaluate_success(env, actor, n, max_steps, ExplorationType.DETERMINISTIC)
+        if outcomes and gamma is None:
+            gamma = float(cfg.optim.gamma)
+        rate, played = evaluate(env, actor, n, task_spec(task).max_episode_steps, ExplorationType.DETERMINISTIC,
+                                gamma if outcomes else None)
     finally:
         env.close()
     k = round(rate * n)
