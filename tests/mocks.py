@@ -16,10 +16,12 @@ class MockGoalEnv(EnvBase):
 
     ``terminate_at`` (one int per env, 0 = never) ends an env's episode early at that step, to
     test resets that are not synchronised across a batch. Success: point within 5 cm of the goal.
+    ``end_on_success`` also ends an episode on its first successful step, as panda-gym does.
     """
 
-    def __init__(self, batch_size=(), terminate_at=None, seed: int = 0):
+    def __init__(self, batch_size=(), terminate_at=None, seed: int = 0, end_on_success: bool = False):
         super().__init__(batch_size=torch.Size(batch_size))
+        self.end_on_success = end_on_success
         B = self.batch_size
         self.observation_spec = Composite(
             observation=Unbounded((*B, OBS_DIM)),
@@ -72,6 +74,8 @@ class MockGoalEnv(EnvBase):
         self.count = self.count + 1
         obs, succ = self._obs()
         term = (self.terminate_at > 0) & (self.count >= self.terminate_at)
+        if self.end_on_success:
+            term = term | succ
         return TensorDict(
             observation=obs, achieved_goal=self.pos.clone(), desired_goal=self.goal.clone(),
             is_success=succ, reward=succ.float() - 1.0, done=term.clone(), terminated=term,

@@ -128,6 +128,7 @@ def test_fused_adam_is_the_default_and_matches_the_plain_update():
         ("replay_buffer.batch_size=511", "even"),
         ("env.num_envs=3", "divisible"),
         ("optim.fused=maybe", "optim.fused"),
+        ("env.continue_on_success=maybe", "continue_on_success"),
     ],
 )
 def test_bad_config_is_refused_without_a_run_dir(tmp_path, override, match):
@@ -250,6 +251,18 @@ def test_phase_reward_and_user_heuristic_runs(tmp_path):
     # the training reward is the env reward plus the phase bonus, and the bonus was paid
     assert float(stored["next", "phase_reward"].sum()) > 0
     assert set((stored["next", "reward"] - stored["next", "phase_reward"]).unique().tolist()) <= {-1.0, 0.0}
+
+
+def test_continue_on_success_changes_the_training_envs_only(tmp_path):
+    from torchrl_sherpa.envs import ContinueOnSuccess
+    from torchrl_sherpa.training import build_run
+
+    def continues(env):
+        return any(isinstance(t, ContinueOnSuccess) for t in env.transform.transforms)
+
+    run = build_run(cfg_with(*TINY, "env.continue_on_success=true"), tmp_path / "on")
+    assert continues(run.env) and not continues(run.eval_env)  # evaluation plays the task's rule
+    assert not continues(build_run(cfg_with(*TINY), tmp_path / "off").env)  # the default
 
 
 def test_inferior_variant_and_bad_source(tmp_path):

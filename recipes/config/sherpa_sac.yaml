@@ -13,6 +13,9 @@ env:
   task: FetchPush-v4
   num_envs: 1
   parallel: false
+  # true: training episodes of tasks that end on success (panda-gym) go on to the step limit,
+  # so the reward pays for keeping the object at the goal (as Fetch does); evaluation is unchanged
+  continue_on_success: false
 
 heuristic:
   variant: superior        # superior | inferior (paper §IV-C-3)

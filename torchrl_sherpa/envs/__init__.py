@@ -10,5 +10,6 @@ from torchrl_sherpa.envs.make import (
     make_gym_env,
     task_spec,
 )
+from torchrl_sherpa.envs.transforms import ContinueOnSuccess
 
-__all__ = ["POLICY_OBS_KEY", "TASKS", "IsSuccessReader", "SeedChain", "TaskSpec", "make_env", "make_gym_env", "task_spec"]
+__all__ = ["ContinueOnSuccess", "POLICY_OBS_KEY", "TASKS", "IsSuccessReader", "SeedChain", "TaskSpec", "make_env", "make_gym_env", "task_spec"]

@@ -7,7 +7,8 @@ Every env returned by :func:`make_env` has the same layout, whatever the suite:
 * ``"is_success"``: the env's own success flag (bool, shape ``[*B, 1]``), every step;
 * ``"is_init"`` (:class:`~torchrl.envs.InitTracker`) and ``"step_count"``
   (:class:`~torchrl.envs.StepCounter`, which also truncates at the task's episode length);
-* the env's sparse reward, unchanged.
+* the env's sparse reward, unchanged;
+* optionally (``continue_on_success=True``), episodes that go on after success.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ from torchrl.envs import (
 )
 from torchrl.envs.gym_like import BaseInfoDictReader
 from torchrl.envs.libs.gym import GymEnv, GymWrapper
+
+from torchrl_sherpa.envs.transforms import ContinueOnSuccess
 
 __all__ = ["TaskSpec", "TASKS", "IsSuccessReader", "make_env", "make_gym_env", "POLICY_OBS_KEY", "SeedChain", "task_spec"]
 
@@ -199,6 +202,7 @@ def make_env(
     parallel: bool = False,
     max_episode_steps: int | None = None,
     transforms: list | None = None,
+    continue_on_success: bool = False,
     **gym_kwargs,
 ) -> TransformedEnv:
     """Builds a TorchRL env for a built-in task (see :data:`TASKS`).
@@ -214,6 +218,9 @@ def make_env(
         max_episode_steps: episode length; defaults to the task's own.
         transforms: extra transforms appended last (e.g. a
             :class:`~torchrl_sherpa.PhaseReward`).
+        continue_on_success: episodes of tasks that end on success (panda-gym) go on to their
+            step limit instead (:class:`~torchrl_sherpa.envs.ContinueOnSuccess`); a training
+            option, evaluate without it. No effect on tasks that never end on success (Fetch).
         **gym_kwargs: forwarded to :class:`~torchrl.envs.GymEnv` (e.g. ``render_mode``).
 
     Examples:
@@ -234,7 +241,11 @@ def make_env(
     else:
         batched_cls = ParallelEnv if parallel else SerialEnv
         base = batched_cls(num_envs, factory, device=device)
+    if not isinstance(continue_on_success, bool):
+        raise TypeError(f"continue_on_success must be a bool, got {continue_on_success!r}.")
     env = TransformedEnv(base)
+    if continue_on_success:  # before StepCounter, which adds its truncation to "done"
+        env.append_transform(ContinueOnSuccess())
     doubles = [
         k
         for k in ("observation", "achieved_goal", "desired_goal")

@@ -282,6 +282,10 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"optim.target_update={cfg.optim.target_update!r}: use auto, hard or soft.")
     if cfg.optim.get("fused", "auto") not in ("auto", True, False):
         raise ValueError(f"optim.fused={cfg.optim.fused!r}: use auto, true or false.")
+    if not isinstance(cfg.env.get("continue_on_success", False), bool):
+        raise ValueError(
+            f"env.continue_on_success={cfg.env.continue_on_success!r}: use true or false."
+        )
     spec = task_spec(cfg.env.task)
     n = cfg.relay.num_segments
     if not isinstance(n, int) or n < 1 or n > spec.max_episode_steps:
@@ -350,9 +354,10 @@ def build_run(
     heuristic = make_task_heuristic(cfg)
     # +PR: the condition set C_1..C_K is a set of predicates on the state (no heuristic state)
     transforms = [PhaseReward(heuristic)] if cfg.phase_reward else []
+    # continue_on_success changes the training episodes only: evaluation plays the task's own
     env = make_env(
         cfg.env.task, num_envs=cfg.env.num_envs, seed=seed, device="cpu", parallel=cfg.env.parallel,
-        transforms=transforms,
+        transforms=transforms, continue_on_success=bool(cfg.env.get("continue_on_success", False)),
     )
     eval_env = make_env(cfg.env.task, num_envs=cfg.eval.num_envs, seed=seed + 10_000, device="cpu")
 
