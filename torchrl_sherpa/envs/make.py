@@ -232,6 +232,8 @@ def make_env(
     spec = task_spec(task)
     if not isinstance(num_envs, int) or num_envs < 1:
         raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}.")
+    if not isinstance(continue_on_success, bool):
+        raise TypeError(f"continue_on_success must be a bool, got {continue_on_success!r}.")
     max_steps = int(max_episode_steps or spec.max_episode_steps)
     factory: Callable[[], EnvBase] = functools.partial(
         _gym_env_factory, task, str(device), dict(gym_kwargs)
@@ -241,8 +243,6 @@ def make_env(
     else:
         batched_cls = ParallelEnv if parallel else SerialEnv
         base = batched_cls(num_envs, factory, device=device)
-    if not isinstance(continue_on_success, bool):
-        raise TypeError(f"continue_on_success must be a bool, got {continue_on_success!r}.")
     env = TransformedEnv(base)
     if continue_on_success:  # before StepCounter, which adds its truncation to "done"
         env.append_transform(ContinueOnSuccess())
