@@ -37,9 +37,6 @@ class ContinueOnSuccess(Transform):
         super().__init__(in_keys=[], out_keys=[])
         self.success_key = success_key
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return tensordict_reset
-
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         success = next_tensordict.get(self.success_key, None)
         if success is None:

@@ -35,6 +35,11 @@ def episode_successes(rollout: TensorDictBase) -> torch.Tensor:
     if rollout.ndim == 1:
         rollout = rollout.unsqueeze(0)
     _, last = _first_episode(rollout)
+    return _success_at(rollout, last)
+
+
+def _success_at(rollout: TensorDictBase, last: torch.Tensor) -> torch.Tensor:
+    """Per env, ``("next", "is_success")`` at step index ``last``."""
     succ = rollout.get(("next", "is_success")).reshape(*rollout.batch_size)
     return succ.gather(-1, last.unsqueeze(-1)).squeeze(-1)
 
@@ -133,7 +138,7 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
     ret = (reward * discount * in_episode).sum(-1)
     return TensorDict(
         {
-            "success": rollout.get(("next", "is_success")).reshape(*batch).gather(-1, last.unsqueeze(-1)).squeeze(-1).bool(),
+            "success": _success_at(rollout, last).bool(),
             "steps": last + 1,
             "goal_distance_start": start,
             "goal_distance_min": closest,

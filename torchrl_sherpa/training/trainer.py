@@ -357,7 +357,7 @@ def build_run(
     # continue_on_success changes the training episodes only: evaluation plays the task's own
     env = make_env(
         cfg.env.task, num_envs=cfg.env.num_envs, seed=seed, device="cpu", parallel=cfg.env.parallel,
-        transforms=transforms, continue_on_success=bool(cfg.env.get("continue_on_success", False)),
+        transforms=transforms, continue_on_success=cfg.env.get("continue_on_success", False),
     )
     eval_env = make_env(cfg.env.task, num_envs=cfg.eval.num_envs, seed=seed + 10_000, device="cpu")
 
