@@ -4,7 +4,8 @@ Same settings for both: one env, UTD 1 (one gradient step per env step), batch 5
 ``learning_starts`` warm-up excluded from the timing. Prints env-steps/s for each, the ratio,
 where our loop's time goes (timed inside the loop: replay routing, sampling, loss + backward +
 Adam, target update, and the rest: collector and Trainer bookkeeping), and the cost of the
-components alone (env step, heuristic, actor forward, sampling, update with fused and default Adam).
+components alone (env step, heuristic, actor forward, sampling, update with fused and default Adam),
+and one update by kind of op (matmul, element-wise, plumbing, optimizer, Python between ops).
 
     python benchmarks/throughput.py --task FetchPush-v4 --steps 1500
 
@@ -150,6 +151,70 @@ def profile(run, task: str, n: int = 200) -> dict:
             "sac_update_512_default_adam": plain_ms}
 
 
+_MATMUL = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"}
+# ops that move, view or allocate memory without arithmetic
+_PLUMBING = {
+    "aten::view", "aten::_unsafe_view", "aten::reshape", "aten::transpose", "aten::t", "aten::expand",
+    "aten::as_strided", "aten::permute", "aten::unsqueeze", "aten::squeeze", "aten::select", "aten::slice",
+    "aten::alias", "aten::detach", "aten::empty", "aten::empty_strided", "aten::empty_like", "aten::zeros",
+    "aten::to", "aten::_to_copy", "aten::copy_", "aten::clone", "aten::contiguous", "aten::cat",
+    "aten::stack", "aten::unbind", "aten::split", "aten::chunk", "aten::narrow", "aten::lift_fresh",
+    "aten::resolve_conj", "aten::resolve_neg", "aten::fill_", "aten::zero_", "aten::ones_like",
+    "aten::zeros_like", "aten::result_type", "aten::broadcast_tensors",
+}
+
+
+def update_by_op(run, n: int = 20) -> dict:
+    """Where one update's time goes by kind of op: torch.profiler's *self* CPU time of every op
+    over ``n`` updates (loss + backward + the run's Adam), in ms per update. ``matmul``:
+    mm/addmm/bmm/baddbmm; ``optimizer``: the Adam step; ``plumbing``: views, copies and
+    allocations; ``elementwise_and_rest``: every other aten op (bias adds, activations and their
+    backward, reductions, the loss arithmetic); ``outside_ops``: the update's unprofiled time
+    (``unprofiled_ms``, median of 5 blocks of ``n``) minus all ops' self time, i.e. Python and
+    dispatch between ops (the profiler's own overhead inflates the ops' times, so this is a lower
+    bound and can come out negative). ``update_4_ms``: the same update on a batch of 4 (the
+    cost that does not scale with the batch)."""
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    batch = run.replay.sample()
+
+    def updates(b, k):
+        for _ in range(k):
+            losses = run.loss(b)
+            sum(v for key, v in losses.items() if key.startswith("loss")).backward()
+            run.optimizer.step()
+            run.optimizer.zero_grad(set_to_none=True)
+
+    def timed(b) -> float:
+        updates(b, 3)
+        times = []
+        for _ in range(5):
+            t = time.perf_counter()
+            updates(b, n)
+            times.append(1e3 * (time.perf_counter() - t) / n)
+        return sorted(times)[2]
+
+    unprofiled = timed(batch)
+    small = timed(batch[:4])
+    with torch_profile(activities=[ProfilerActivity.CPU]) as p:
+        updates(batch, n)
+    kinds = {"matmul": 0.0, "elementwise_and_rest": 0.0, "plumbing": 0.0, "optimizer": 0.0}
+    for e in p.key_averages():
+        ms = e.self_cpu_time_total / 1e3 / n
+        if e.key in _MATMUL:
+            kinds["matmul"] += ms
+        elif "adam" in e.key.lower() or e.key.startswith("Optimizer."):
+            kinds["optimizer"] += ms
+        elif e.key in _PLUMBING:
+            kinds["plumbing"] += ms
+        elif e.key.startswith("aten::"):
+            kinds["elementwise_and_rest"] += ms
+        # autograd-engine and record_function entries: their self time is bookkeeping, left to outside_ops
+    kinds["outside_ops"] = unprofiled - sum(kinds.values())
+    return {"unprofiled_ms": unprofiled, "update_4_ms": small, **kinds}
+
+
 def update_matmuls(run) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
     """Every matrix multiply (aten mm/addmm/bmm/baddbmm) of one SAC update (loss + backward) on
     a sampled batch, as (op, left operand, right operand), recorded by a dispatch mode."""
@@ -241,6 +306,7 @@ def main() -> None:
     ops = update_matmuls(run)  # one recorded update serves both figures
     gflop = update_matmul_gflop(ops)
     floor_ms = matmul_floor_ms(ops)
+    by_op = update_by_op(run)
     r_sb3 = sb3(a.task, a.steps, a.learning_starts)
     ratio = r_ours["steps_per_s"] / r_sb3["steps_per_s"]
     out = {
@@ -248,7 +314,7 @@ def main() -> None:
         f"{torch.get_num_threads()} torch threads", "torch": torch.__version__,
         "ours_steps_per_s": r_ours["steps_per_s"], "sb3_steps_per_s": r_sb3["steps_per_s"], "ratio": ratio,
         "in_loop_ms_per_step": r_ours["in_loop_ms_per_step"], "isolated_ms": prof,
-        "update_matmul_gflop": gflop, "update_matmul_floor_ms": floor_ms,
+        "update_matmul_gflop": gflop, "update_matmul_floor_ms": floor_ms, "update_by_op_ms": by_op,
         # the loop's best case: the update's matmuls at this machine's speed plus one env step,
         # nothing else (no actor, heuristic, sampling, Adam, element-wise ops or Python)
         "ceiling_steps_per_s": 1e3 / (floor_ms + prof["env_step"]),
@@ -269,6 +335,10 @@ def main() -> None:
     print(f"the same matmuls alone:    {floor_ms:.1f} ms ({1e3 * gflop / floor_ms:.0f} GFLOP/s); with one env step "
           f"and nothing else the loop would do {out['ceiling_steps_per_s']:.1f} env-steps/s, "
           f"{out['ceiling_ratio_vs_sb3']:.2f}x SB3")
+    print(f"one update by kind of op (profiler self time, ms; unprofiled {by_op['unprofiled_ms']:.1f} ms, "
+          f"on a batch of 4 {by_op['update_4_ms']:.1f} ms):")
+    for k in ("matmul", "elementwise_and_rest", "plumbing", "optimizer", "outside_ops"):
+        print(f"  {k:22s} {by_op[k]:7.2f}  ({100 * by_op[k] / by_op['unprofiled_ms']:4.1f}%)")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))
 
