@@ -210,7 +210,7 @@ def update_by_op(run, n: int = 20) -> dict:
             kinds["plumbing"] += ms
         elif e.key.startswith("aten::"):
             kinds["elementwise_and_rest"] += ms
-        # autograd-engine and record_function entries: their self time is bookkeeping, left to outside_ops
+        # autograd-engine entries and the other record_function ranges: bookkeeping, left to outside_ops
     kinds["outside_ops"] = unprofiled - sum(kinds.values())
     return {"unprofiled_ms": unprofiled, "update_4_ms": small, **kinds}
 
