@@ -97,6 +97,26 @@ def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, see
     return {"steps_per_s": frames / wall, "in_loop_ms_per_step": in_loop, "run": run}
 
 
+def sac_update(run, batch, optimizer=None) -> None:
+    """One SAC update as the run's stepper makes it: loss, backward, optimizer step, zero_grad."""
+    optimizer = optimizer if optimizer is not None else run.optimizer
+    losses = run.loss(batch)
+    sum(v for k, v in losses.items() if k.startswith("loss")).backward()
+    optimizer.step()
+    optimizer.zero_grad(set_to_none=True)
+
+
+def median_ms(fn, n: int, blocks: int = 5) -> float:
+    """Median over ``blocks`` blocks of the ms per call of ``fn`` over ``n`` calls."""
+    times = []
+    for _ in range(blocks):
+        t = time.perf_counter()
+        for _ in range(n):
+            fn()
+        times.append(1e3 * (time.perf_counter() - t) / n)
+    return sorted(times)[len(times) // 2]
+
+
 def profile(run, task: str, n: int = 200) -> dict:
     """Each component alone, in ms per call (one env state; a batch of 512 for sampling and update)."""
     from torchrl_sherpa.envs import make_env
@@ -132,10 +152,7 @@ def profile(run, task: str, n: int = 200) -> dict:
     def updates(optimizer, n=10):
         t = time.perf_counter()
         for _ in range(n):
-            losses = run.loss(batch)
-            sum(v for k, v in losses.items() if k.startswith("loss")).backward()
-            optimizer.step()
-            optimizer.zero_grad(set_to_none=True)
+            sac_update(run, batch, optimizer)
             run.target_updater.step()
         return 1e3 * (time.perf_counter() - t) / n
 
@@ -179,26 +196,16 @@ def update_by_op(run, n: int = 20) -> dict:
 
     batch = run.replay.sample()
 
-    def updates(b, k):
-        for _ in range(k):
-            losses = run.loss(b)
-            sum(v for key, v in losses.items() if key.startswith("loss")).backward()
-            run.optimizer.step()
-            run.optimizer.zero_grad(set_to_none=True)
-
     def timed(b) -> float:
-        updates(b, 3)
-        times = []
-        for _ in range(5):
-            t = time.perf_counter()
-            updates(b, n)
-            times.append(1e3 * (time.perf_counter() - t) / n)
-        return sorted(times)[2]
+        for _ in range(3):  # warm-up
+            sac_update(run, b)
+        return median_ms(lambda: sac_update(run, b), n)
 
     unprofiled = timed(batch)
     small = timed(batch[:4])
     with torch_profile(activities=[ProfilerActivity.CPU]) as p:
-        updates(batch, n)
+        for _ in range(n):
+            sac_update(run, batch)
     kinds = {"matmul": 0.0, "elementwise_and_rest": 0.0, "plumbing": 0.0, "optimizer": 0.0}
     for e in p.key_averages():
         ms = e.self_cpu_time_total / 1e3 / n
@@ -215,9 +222,9 @@ def update_by_op(run, n: int = 20) -> dict:
     return {"unprofiled_ms": unprofiled, "update_4_ms": small, **kinds}
 
 
-def update_matmuls(run) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
-    """Every matrix multiply (aten mm/addmm/bmm/baddbmm) of one SAC update (loss + backward) on
-    a sampled batch, as (op, left operand, right operand), recorded by a dispatch mode."""
+def record_matmuls(fn) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
+    """Every matrix multiply (aten mm/addmm/bmm/baddbmm) that one call of ``fn`` runs, as
+    (op, left operand, right operand), recorded by a dispatch mode."""
     from torch.utils._python_dispatch import TorchDispatchMode
 
     class _RecordMatmuls(TorchDispatchMode):
@@ -232,17 +239,20 @@ def update_matmuls(run) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
                 self.ops.append((name, a.detach(), b.detach()))
             return func(*args, **(kwargs or {}))
 
-    batch = run.replay.sample()
     recorder = _RecordMatmuls()
     with recorder:
-        losses = run.loss(batch)
-        sum(v for k, v in losses.items() if k.startswith("loss")).backward()
-    run.optimizer.zero_grad(set_to_none=True)
+        fn()
     return recorder.ops
 
 
+def update_matmuls(run) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
+    """The :func:`record_matmuls` of one SAC update (loss + backward + Adam) on a sampled batch."""
+    batch = run.replay.sample()
+    return record_matmuls(lambda: sac_update(run, batch))
+
+
 def update_matmul_gflop(ops) -> float:
-    """Matrix-multiply FLOPs (2 per multiply-add) of the :func:`update_matmuls` of one update."""
+    """Matrix-multiply GFLOP (2 per multiply-add) of recorded ops (:func:`record_matmuls`)."""
     return sum(2 * a.numel() * b.shape[-1] for _, a, b in ops) / 1e9
 
 

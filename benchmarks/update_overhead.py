@@ -17,12 +17,14 @@ from __future__ import annotations
 import argparse
 import copy
 import tempfile
-import time
 from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
 from torch import nn
+
+# benchmarks/ is on sys.path when this script runs
+from throughput import median_ms, record_matmuls, sac_update, update_matmul_gflop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -83,36 +85,6 @@ class PlainSAC:
         self.opt.zero_grad(set_to_none=True)
 
 
-def matmul_gflop(fn) -> float:
-    """Matrix-multiply GFLOP (aten mm/addmm/bmm/baddbmm, 2 per multiply-add) of one call of ``fn``."""
-    from torch.utils._python_dispatch import TorchDispatchMode
-
-    class _Count(TorchDispatchMode):
-        flop = 0
-
-        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-            name = func.overloadpacket.__name__
-            if name in ("mm", "bmm", "addmm", "baddbmm"):
-                x, w = (args[1], args[2]) if name in ("addmm", "baddbmm") else (args[0], args[1])
-                self.flop += 2 * x.numel() * w.shape[-1]
-            return func(*args, **(kwargs or {}))
-
-    counter = _Count()
-    with counter:
-        fn()
-    return counter.flop / 1e9
-
-
-def _median_ms(fn, n: int) -> float:
-    times = []
-    for _ in range(5):
-        t = time.perf_counter()
-        for _ in range(n):
-            fn()
-        times.append(1e3 * (time.perf_counter() - t) / n)
-    return sorted(times)[2]
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--task", default="FetchPush-v4")
@@ -137,17 +109,15 @@ def main() -> None:
     plain = PlainSAC(obs.shape[-1], act.shape[-1], gamma=float(cfg.optim.gamma))
 
     def torchrl_update(b):
-        losses = run.loss(b)
-        sum(v for k, v in losses.items() if k.startswith("loss")).backward()
-        run.optimizer.step()
-        run.optimizer.zero_grad(set_to_none=True)
+        sac_update(run, b)
 
     def plain_update(n):
         nxt = batch["next"]
         plain.update(obs[:n], act[:n], nxt["reward"][:n, 0], nxt[obs_key][:n], nxt["terminated"][:n, 0].float())
 
-    print(f"matmul work of one update at batch 512: SACLoss {matmul_gflop(lambda: torchrl_update(batch)):.2f} GFLOP, "
-          f"plain {matmul_gflop(lambda: plain_update(512)):.2f} GFLOP")
+    ours_gflop = update_matmul_gflop(record_matmuls(lambda: torchrl_update(batch)))
+    plain_gflop = update_matmul_gflop(record_matmuls(lambda: plain_update(512)))
+    print(f"matmul work of one update at batch 512: SACLoss {ours_gflop:.2f} GFLOP, plain {plain_gflop:.2f} GFLOP")
     print(f"{a.task}, {torch.get_num_threads()} torch threads, ms per update (median over {a.rounds} interleaved rounds "
           f"of the median of 5 blocks of {a.updates}):")
     print("| batch | TorchRL SACLoss | plain PyTorch | difference |")
@@ -159,8 +129,8 @@ def main() -> None:
             plain_update(n)
         ours, ref = [], []
         for _ in range(a.rounds):  # interleaved
-            ours.append(_median_ms(lambda: torchrl_update(sub), a.updates))
-            ref.append(_median_ms(lambda: plain_update(n), a.updates))
+            ours.append(median_ms(lambda: torchrl_update(sub), a.updates))
+            ref.append(median_ms(lambda: plain_update(n), a.updates))
         o, r = sorted(ours)[len(ours) // 2], sorted(ref)[len(ref) // 2]
         print(f"| {n} | {o:.1f} | {r:.1f} | {o - r:+.1f} |")
 
