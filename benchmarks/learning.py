@@ -11,26 +11,27 @@ Extra ``key=value`` arguments after ``--`` go to every run (e.g. ``-- relay.num_
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+from torchrl_sherpa.training import RunDir
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_one(task: str, seed: int, frames: int, out: Path, extra: list[str], threads: int) -> dict:
-    run_dir = out / task / f"seed{seed}"
-    summary = run_dir / "summary.json"
-    if not summary.is_file():
+    rundir = RunDir(out / task / f"seed{seed}")
+    run_dir = rundir.path
+    if rundir.read_summary() is None:
         env = dict(os.environ, OMP_NUM_THREADS=str(threads), WANDB_MODE=os.environ.get("WANDB_MODE", "offline"))
         cmd = [
             sys.executable, str(ROOT / "recipes" / "sherpa_sac.py"), f"env.task={task}", f"seed={seed}",
             f"collector.total_frames={frames}", "progress_bar=false", f"hydra.run.dir={run_dir}", *extra,
         ]
         subprocess.run(cmd, check=True, env=env, stdin=subprocess.DEVNULL)
-    return json.loads(summary.read_text())
+    return rundir.read_summary().to_dict()
 
 
 def main() -> None:

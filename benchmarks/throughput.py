@@ -53,7 +53,7 @@ def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, see
 
     from torchrl_sherpa.replay import SourceSplitReplayBuffer
     from torchrl_sherpa.training import build_run
-    from torchrl_sherpa.training.trainer import GuardedOptimizationStepper
+    from torchrl_sherpa.training import GuardedOptimizationStepper
 
     with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
         cfg = compose(

@@ -7,13 +7,14 @@ Prints the rate with a 95% Wilson interval and writes it as JSON (``out=...``, d
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
+from torchrl_sherpa.training import evaluate_heuristic
 
 
 @hydra.main(config_path="config", config_name="eval_heuristic", version_base="1.3")
@@ -24,9 +25,12 @@ def main(cfg: DictConfig) -> None:
         source=cfg.heuristic.source,
     )
     result["wall_time_s"] = time.perf_counter() - t0
-    out = Path(cfg.out or f"runs/heuristics/{cfg.env.task}_{cfg.heuristic.source and 'user' or cfg.heuristic.variant}.json")
+    out = Path(cfg.out or f"runs/heuristics/{cfg.env.task}_{result['variant']}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
+    if result["nonfinite_action_steps"]:
+        print(f"eval_heuristic: the heuristic acted with non-finite actions (NaN or inf) on "
+              f"{result['nonfinite_action_steps']} steps: its rate below is not meaningful.", file=sys.stderr)
     print(
         f"{result['task']} {result['variant']}: {100 * result['success']:.1f}% "
         f"(95% CI {100 * result['ci95'][0]:.1f}-{100 * result['ci95'][1]:.1f}) over {result['episodes']} episodes -> {out}"

@@ -18,7 +18,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_sherpa.training.run_eval import evaluate_run
+from torchrl_sherpa.training import RunDir, evaluate_run
 
 
 def _line(name: str, r: dict) -> str:
@@ -47,7 +47,7 @@ def main(cfg: DictConfig) -> None:
         print(f"eval_run: {err}", file=sys.stderr)
         sys.exit(2)
     result["wall_time_s"] = time.perf_counter() - t0
-    out = Path(cfg.out or Path(cfg.run) / f"eval_{result['frames']}frames_{result['episodes']}ep_seed{cfg.seed}.json")
+    out = Path(cfg.out or RunDir(cfg.run).eval_path(result["frames"], result["episodes"], cfg.seed))
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     print(_line(f"{result['task']} {result['method']} actor at {result['frames']} frames", result))
@@ -60,7 +60,7 @@ def main(cfg: DictConfig) -> None:
     if "paired" in result:
         p = result["paired"]
         print(f"same episodes: both {p['both']}, actor only {p['actor_only']}, heuristic only "
-              f"{p['heuristic_only']}, neither {p['neither']}")
+              f"{p['heuristic_only']}, neither {p['neither']} (exact McNemar p = {p['mcnemar_p']:.3g})")
     print(f"-> {out}")
 
 

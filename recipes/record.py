@@ -17,7 +17,8 @@ import hydra
 from omegaconf import DictConfig
 
 try:
-    from torchrl_sherpa.video import GLBackendError, record_run
+    from torchrl_sherpa.training import record_run
+    from torchrl_sherpa.video import GLBackendError
 except RuntimeError as err:  # `import mujoco` itself refuses an invalid MUJOCO_GL
     if "MUJOCO_GL" not in str(err):
         raise

@@ -29,11 +29,9 @@ def main(argv: list[str]) -> int:
     if args.wandb:
         import wandb
 
-        from torchrl_sherpa.training.factories import _wandb_has_key
+        from torchrl_sherpa.training.loggers import wandb_mode
 
-        mode = os.environ.get("WANDB_MODE") or ("online" if _wandb_has_key() else "offline")
-        if mode == "offline" and not os.environ.get("WANDB_MODE"):
-            print("W&B: no API key found; logging offline (upload later with `wandb sync`).", file=sys.stderr)
+        mode = wandb_mode(where=args.out)
         os.makedirs(args.out, exist_ok=True)
         run = wandb.init(project=args.project, name=args.name or "report", job_type="report",
                          dir=args.out, mode=mode)

@@ -9,7 +9,7 @@ from tensordict import TensorDict
 
 from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.heuristics import HEURISTICS, Heuristic, coords, exclusive, make_heuristic
-from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
+from torchrl_sherpa.training import evaluate_heuristic
 
 # floors ~5 points below the rates measured on the same seeded episodes (seed 0, 10 envs: the
 # first 200 of the 500 episodes of docs/heuristics.md), for float differences between machines;

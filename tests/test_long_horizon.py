@@ -12,7 +12,7 @@ import torchrl_sherpa  # noqa: F401  (registers the ids)
 from torchrl_sherpa.rewards import PhaseReward
 from torchrl_sherpa.envs import TASKS, make_env, task_spec
 from torchrl_sherpa.heuristics import make_heuristic
-from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
+from torchrl_sherpa.training import evaluate_heuristic
 
 LH = ["FetchStack-v0", "FetchClean-v0", "FetchBoxPlace-v0"]
 DIMS = {"FetchStack-v0": (40, 6), "FetchClean-v0": (55, 9), "FetchBoxPlace-v0": (43, 3)}

@@ -16,7 +16,7 @@ from torchrl_sherpa.relay import ACTOR, HEURISTIC, StepwiseInjectionPolicy
 from torchrl_sherpa.training import build_run, train, validate_config
 from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_sac_loss, make_td3_actor
 from torchrl_sherpa.training.methods import LinearDecay
-from torchrl_sherpa.training.trainer import METHODS, GuardedOptimizationStepper
+from torchrl_sherpa.training import METHODS, GuardedOptimizationStepper
 
 
 @pytest.fixture(scope="module")
@@ -247,7 +247,7 @@ def test_target_update_auto_is_hard_for_sherpa_and_soft_for_her(tmp_path):
 
 
 def test_her_run_resumes_with_its_buffer(tmp_path):
-    from torchrl_sherpa.training.trainer import CheckpointHook, restore_run
+    from torchrl_sherpa.training import CheckpointHook, restore_run
 
     cfg = cfg_with(*TINY, "method=td3_her")
     run = build_run(cfg, tmp_path)

@@ -3,7 +3,7 @@
 import pytest
 
 from torchrl_sherpa.metrics import auc, max_success, norm_scores
-from torchrl_sherpa.training.heuristic_eval import wilson_interval
+from torchrl_sherpa.metrics import wilson_interval
 
 TASKS = ["FetchReach", "FetchPush", "FetchPickPlace", "FetchSlide", "PandaPush", "PandaPick"]
 # Table I AUC columns ("<0.01" read as 0) and the Norm column

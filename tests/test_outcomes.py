@@ -81,7 +81,7 @@ def test_outcomes_refuse_a_discount_outside_0_1():
 def test_docstring_examples():
     import doctest
 
-    from torchrl_sherpa.training import evaluation
+    from torchrl_sherpa import evaluation
 
     result = doctest.testmod(evaluation, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0 and result.failed == 0, result

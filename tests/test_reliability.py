@@ -51,7 +51,7 @@ def test_sigkill_then_resume_continues_counters_and_buffers(tmp_path):
     cfg = cfg_with(*LONG, f"resume={tmp_path}")
     run = build_run(cfg, tmp_path, start_frames=saved["frames"])
     restore_run(run, ckpt)
-    assert len(run.replay) == saved["routed_frames"] == saved["frames"]
+    assert len(run.replay) == saved["parts"]["replay"]["routed_frames"] == saved["frames"]
     assert run.trainer.collected_frames == saved["frames"]
     # and the resumed run finishes the same run
     summary = train(cfg_with(*LONG, f"resume={tmp_path}"), tmp_path / "ignored")
@@ -68,17 +68,25 @@ def test_sigterm_writes_a_checkpoint_and_says_how_to_resume(tmp_path):
     wait_for_checkpoint(tmp_path, proc)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=300)
-    assert proc.returncode == 130, err[-2000:]
-    assert "SIGTERM" in err and f"resume={tmp_path}" in err
+    assert proc.returncode == 143, err[-2000:]  # 128 + SIGTERM, the shell's convention
+    assert "SIGTERM" in err and f"python recipes/sherpa_sac.py resume={tmp_path}" in err
     last = load_checkpoint(list_checkpoints(tmp_path / "checkpoints")[-1])
     assert last["frames"] < 600 and not (tmp_path / "summary.json").exists()
 
 
 def test_finished_run_returns_at_once(tmp_path):
-    (tmp_path / "summary.json").write_text(json.dumps({"done": True}))
+    from torchrl_sherpa.training import RunDir, RunSummary
+
+    done = RunSummary.from_curve([0, 100], [0.5, 1.0], task="FetchReach-v4", method="sherpa", label="sherpa",
+                                 variant="superior", seed=0)
+    RunDir(tmp_path).write_summary(done)
     t0 = time.time()
-    assert train(cfg_with(*TINY), tmp_path) == {"done": True}
+    assert train(cfg_with(*TINY), tmp_path) == done.to_dict()
     assert time.time() - t0 < 5
+    # a summary.json that is no summary is named, with the way out
+    (tmp_path / "summary.json").write_text(json.dumps({"done": True}))
+    with pytest.raises(ValueError, match=r"summary\.json.*lacks task.*force=true"):
+        train(cfg_with(*TINY), tmp_path)
 
 
 def test_truncated_checkpoint_gives_a_clear_error(tmp_path):
@@ -132,7 +140,7 @@ def test_wandb_without_a_key_falls_back_to_offline_and_says_so(tmp_path, monkeyp
 
 def test_checkpoint_with_an_empty_buffer_round_trips(tmp_path):
     """D_H stays empty when the heuristic never acts (herpa.prob=0); the checkpoint still works."""
-    from torchrl_sherpa.training.trainer import CheckpointHook
+    from torchrl_sherpa.training import CheckpointHook
 
     cfg = cfg_with(*TINY, "method=herpa", "herpa.prob=0.0")
     run = build_run(cfg, tmp_path)
@@ -156,7 +164,7 @@ def test_resumed_run_evaluates_on_the_same_frames(tmp_path):
     ckpts = list_checkpoints(tmp_path / "full" / "checkpoints")
     first = [p for p in ckpts if p.name.endswith("000000000200")]
     assert first, [p.name for p in ckpts]
-    assert [f for f, _ in load_checkpoint(first[0])["eval"]["curve"]] == [0, 200]
+    assert [f for f, _ in load_checkpoint(first[0])["parts"]["eval"]["curve"]] == [0, 200]
     # resume a copy of the run from its frame-200 checkpoint
     import shutil
 

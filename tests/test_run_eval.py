@@ -13,6 +13,7 @@ import torch
 from test_training import TINY, cfg_with
 
 from torchrl_sherpa.checkpoint import load_checkpoint
+from torchrl_sherpa.metrics import mcnemar_exact
 from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.training import evaluate_run, load_actor, train
 
@@ -26,7 +27,7 @@ def _first_weight(actor) -> torch.Tensor:
 def _loaded_from(ckpt: Path, actor) -> bool:
     """The actor's first weight matrix is one of the checkpoint's loss tensors, bit for bit."""
     w = _first_weight(actor)
-    return any(t.shape == w.shape and torch.equal(t, w) for t in load_checkpoint(ckpt)["loss"].values())
+    return any(t.shape == w.shape and torch.equal(t, w) for t in load_checkpoint(ckpt)["parts"]["loss"].values())
 
 
 def test_evaluate_run_plays_the_checkpoint_actor_and_the_heuristic(tiny_sweep):
@@ -55,7 +56,8 @@ def test_evaluate_run_outcomes_pair_the_actor_and_the_heuristic_episode_by_episo
     assert all(len(v) == 4 for v in o["per_episode"].values())
     assert sum(o["per_episode"]["success"]) == round(4 * r["success"])
     p = r["paired"]
-    assert sum(p.values()) == 4
+    assert p["both"] + p["actor_only"] + p["heuristic_only"] + p["neither"] == 4
+    assert p["mcnemar_p"] == mcnemar_exact(p["actor_only"], p["heuristic_only"])
     assert p["both"] + p["actor_only"] == round(4 * r["success"])
     assert p["both"] + p["heuristic_only"] == round(4 * r["heuristic"]["success"]) == 4
     # FetchReach ends at the time limit: every episode is 50 steps long
@@ -95,7 +97,7 @@ def test_eval_run_cli_writes_json(tiny_sweep, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads(out.read_text())
     assert r["episodes"] == 2 and r["heuristic"]["episodes"] == 2 and "wall_time_s" in r
-    assert r["outcomes"]["episodes"] == 2 and sum(r["paired"].values()) == 2
+    assert r["outcomes"]["episodes"] == 2 and sum(r["paired"][k] for k in ("both", "actor_only", "heuristic_only", "neither")) == 2
     assert "actor at 200 frames" in proc.stdout and "heuristic (superior)" in proc.stdout
     assert "mean discounted return (gamma 0.95)" in proc.stdout and "same episodes: both" in proc.stdout
     proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={tmp_path}"],

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from sweeps import GRID_A, GRID_B, ROOT, SWEEP, joblib_sweep, run_sweep
+from sweeps import GRID_A, ROOT, SWEEP, joblib_sweep, run_sweep
 from torchrl_sherpa.sweep import (
     SweepError,
     method_label_yaml,

@@ -2,6 +2,7 @@
 
 import copy
 import json
+import re
 import os
 import subprocess
 import sys
@@ -121,14 +122,14 @@ def test_fused_adam_is_the_default_and_matches_the_plain_update():
     "override,match",
     [
         ("env.task=FetchFly-v0", "Known tasks"),
-        ("method=ppo", "Methods: sherpa, herpa, rlingua, sac_her, td3_her, heuristic"),
         ("heuristic.variant=mediocre", "Variants"),
         ("relay.num_segments=0", "num_segments"),
         ("relay.num_segments=51", "num_segments"),
         ("replay_buffer.batch_size=511", "even"),
-        ("env.num_envs=3", "divisible"),
+        ("env.num_envs=3", "multiple of env.num_envs"),
         ("optim.fused=maybe", "optim.fused"),
-        ("env.continue_on_success=maybe", "continue_on_success"),
+        ("optim.target_update=sometimes", "optim.target_update"),
+        ("herpa.prob=1.5", "herpa.prob"),
     ],
 )
 def test_bad_config_is_refused_without_a_run_dir(tmp_path, override, match):
@@ -139,6 +140,41 @@ def test_bad_config_is_refused_without_a_run_dir(tmp_path, override, match):
     with pytest.raises(ValueError, match=match):
         train(cfg, run_dir)
     assert not run_dir.exists()
+
+
+@pytest.mark.parametrize(
+    "override,match",
+    [
+        # the typed schema: Hydra itself refuses these while composing, naming the field
+        ("relay.num_segments=two", r"relay\.num_segments"),
+        ("env.continue_on_success=maybe", r"env\.continue_on_success"),
+        ("optim.lrr=0.1", r"optim\.lrr"),
+        ("collector.total_frames=1.5", r"collector\.total_frames"),
+        # the method config group names the registered methods
+        ("method=ppo", r"method/ppo.*Available options in 'method'.*herpa.*sherpa"),
+    ],
+)
+def test_the_schema_refuses_wrong_types_and_unknown_keys_at_compose(override, match):
+    from hydra.errors import HydraException
+
+    with pytest.raises(HydraException) as err:
+        cfg_with(*TINY, override)
+    chain, e = [], err.value
+    while e is not None:  # Hydra wraps OmegaConf's error, which holds the full key
+        chain.append(str(e))
+        e = e.__cause__
+    assert re.search(match, " ".join(chain), re.S), chain
+
+
+def test_make_config_is_the_hydra_composed_config():
+    from omegaconf import OmegaConf
+
+    from torchrl_sherpa.training import make_config, method_names
+
+    for method in method_names():
+        composed = cfg_with(f"method={method}", "env.task=PandaPush-v3")
+        made = make_config([f"method={method}", "env.task=PandaPush-v3"])
+        assert OmegaConf.to_container(made) == {k: v for k, v in OmegaConf.to_container(composed).items()}, method
 
 
 def test_tiny_run_writes_summary_logs_and_checkpoint(tmp_path):
@@ -171,16 +207,17 @@ def test_nan_guard_stops_with_a_clear_error(tmp_path):
         run.trainer.train()
 
 
-def test_nan_guard_skip_mode_counts(tmp_path):
-    cfg = cfg_with(*TINY, "optim.on_nonfinite=skip")
+def test_nan_guard_skip_mode_counts_and_stops_when_most_updates_are_skipped(tmp_path):
+    cfg = cfg_with(*TINY, "optim.on_nonfinite=skip", "optim.skip_window=50")
     from torchrl_sherpa.training import build_run
 
     run = build_run(cfg, tmp_path)
     with torch.no_grad():
         for p in run.loss.qvalue_network_params.values(True, True):
             p.fill_(float("nan"))
-    run.trainer.train()
-    assert run.stepper.skipped > 0 and run.stepper.updates == 0
+    with pytest.raises(NonFiniteLossError, match="50 of the last 50 updates"):
+        run.trainer.train()  # every update is NaN: skipped and counted, then the run stops
+    assert run.stepper.skipped == 50 and run.stepper.updates == 0
 
 
 def test_recipe_cli_runs_and_prints_run_dir(tmp_path):
@@ -233,9 +270,13 @@ def test_stop_at_success_completes_the_run_at_the_first_evaluation_that_reaches_
     assert summary["eval_curve"]["frames"] == [0]
     assert summary["total_frames"] == 10  # the batch in flight is finished (frames_per_batch=10)
     assert (tmp_path / "summary.json").is_file() and (tmp_path / "checkpoints" / "ckpt_000000000010").is_dir()
-    for bad in ("1.5", "-0.1", "true"):
+    for bad in ("1.5", "-0.1"):
         with pytest.raises(ValueError, match="stop_at_success"):
             train(cfg_with(*TINY, f"eval.stop_at_success={bad}"), tmp_path / "bad")
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match="stop_at_success"):  # the schema: a float or null
+        cfg_with(*TINY, "eval.stop_at_success=true")
 
 
 def test_phase_reward_and_user_heuristic_runs(tmp_path):

@@ -6,7 +6,7 @@ import pytest
 
 from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.heuristics import HeuristicValidationError, load_heuristic, validate_heuristic
-from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic
+from torchrl_sherpa.training import evaluate_heuristic
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = f"{ROOT}/examples/llm_reach_heuristic.py:LLMReachHeuristic"
@@ -110,7 +110,7 @@ def test_shipped_llm_example_loads_validates_and_succeeds(env):
     h = load_heuristic(EXAMPLE)
     validate_heuristic(h, env)
     r = evaluate_heuristic("FetchReach-v4", episodes=20, num_envs=10, source=EXAMPLE)
-    assert r["variant"] == "user" and r["success"] >= 0.95
+    assert r["variant"].startswith("user-LLMReachHeuristic-") and r["success"] >= 0.95
 
 
 def test_module_path_source():

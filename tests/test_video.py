@@ -10,7 +10,8 @@ import pytest
 from PIL import Image, ImageSequence
 
 from torchrl_sherpa import video
-from torchrl_sherpa.video import GLBackendError, ensure_gl, record_run
+from torchrl_sherpa.training import record_run
+from torchrl_sherpa.video import GLBackendError, ensure_gl
 
 ROOT = Path(__file__).resolve().parents[1]
 

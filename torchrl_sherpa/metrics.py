@@ -1,12 +1,13 @@
-"""Paper metrics: Max, AUC (eq. 12) and Norm (Table I)."""
+"""Paper metrics: Max, AUC (eq. 12) and Norm (Table I); interval and paired-test statistics."""
 
 from __future__ import annotations
 
+import math
 from typing import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["auc", "max_success", "norm_scores"]
+__all__ = ["auc", "max_success", "mcnemar_exact", "norm_scores", "wilson_interval"]
 
 
 def auc(frames: Sequence[float], success: Sequence[float], t_max: float | None = None) -> float:
@@ -67,3 +68,42 @@ def norm_scores(auc_table: Mapping[str, Mapping[str, float]]) -> dict[str, float
         ratios = [row.get(t, 0.0) / best[t] if best[t] > 0 else 0.0 for t in tasks]
         out[method] = float(np.mean(ratios))
     return out
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial rate ``successes / n``.
+
+    Examples:
+        >>> lo, hi = wilson_interval(50, 100)
+        >>> round(lo, 3), round(hi, 3)
+        (0.404, 0.596)
+    """
+    if n <= 0:
+        raise ValueError(f"wilson_interval: n={n} must be positive.")
+    if not 0 <= successes <= n:
+        raise ValueError(f"wilson_interval: successes={successes} must be in [0, n={n}].")
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def mcnemar_exact(only_a: int, only_b: int) -> float:
+    """Two-sided exact McNemar p-value from the discordant pairs of a paired comparison.
+
+    ``only_a``: episodes only policy A solved; ``only_b``: only B. Under the null both are
+    equally likely, so ``min(only_a, only_b)`` is Binomial(``only_a + only_b``, 1/2); the
+    p-value is twice its lower tail, capped at 1 (1.0 with no discordant pair).
+
+    Examples:
+        >>> round(mcnemar_exact(27, 19), 3), mcnemar_exact(0, 0)
+        (0.302, 1.0)
+    """
+    if only_a < 0 or only_b < 0:
+        raise ValueError(f"mcnemar_exact: counts must be >= 0, got {only_a}, {only_b}.")
+    n, k = only_a + only_b, min(only_a, only_b)
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)

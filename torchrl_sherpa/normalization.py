@@ -7,10 +7,16 @@ they travel with ``state_dict`` (checkpoints) and with the target networks' copi
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import RandomPolicy
 
-__all__ = ["RunningNorm", "NormalizedQNet"]
+from torchrl_sherpa.relay import StepwiseInjectionPolicy
+
+__all__ = ["RunningNorm", "NormalizedQNet", "fit_obs_norm"]
 
 
 class RunningNorm(nn.Module):
@@ -68,3 +74,61 @@ class NormalizedQNet(nn.Module):
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.mlp(torch.cat([self.norm(obs), action], -1))
+
+
+@torch.no_grad()
+def fit_obs_norm(
+    norms,
+    env: EnvBase,
+    heuristic,
+    episodes: int,
+    max_steps: int,
+    seed: int,
+    key="observation_goal",
+    heuristic_prob: float = 0.5,
+) -> int:
+    """Fits running normalisers on ``episodes`` episodes before training (they stay frozen after).
+
+    Each step, the heuristic acts with probability ``heuristic_prob`` (1/2) and a uniformly
+    random action otherwise (:class:`~torchrl_sherpa.relay.StepwiseInjectionPolicy`), so the
+    statistics cover both the states the heuristic visits and those a fresh actor reaches
+    (``heuristic_prob=0`` for the baselines that never see the heuristic). Returns the env
+    steps used.
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> from torchrl_sherpa.heuristics import make_heuristic
+        >>> from torchrl_sherpa.normalization import RunningNorm
+        >>> norm = RunningNorm(13)
+        >>> fit_obs_norm([norm], make_env("FetchReach-v4"), make_heuristic("FetchReach-v4"), 2, 50, 0)
+        100
+    """
+    if episodes < 1:
+        return 0
+    n = env.batch_size.numel() if env.batch_size else 1
+    random_actor = _AsModule(RandomPolicy(env.full_action_spec), heuristic.in_keys)
+    mix = StepwiseInjectionPolicy(random_actor, heuristic, float(heuristic_prob), generator=torch.Generator().manual_seed(seed + 7))
+    frames = 0
+    data = []
+    for _ in range(max(1, math.ceil(episodes / n))):
+        td = env.rollout(max_steps, mix, break_when_any_done=False)
+        obs = td.get(key)
+        data.append(obs.reshape(-1, obs.shape[-1]))
+        frames += td.numel()
+    obs = torch.cat(data)
+    for norm in norms:
+        norm.update(obs)
+    return frames
+
+
+class _AsModule(torch.nn.Module):
+    """Gives a plain callable policy the ``in_keys``/``out_keys`` the mixing policies read."""
+
+    def __init__(self, policy, in_keys):
+        super().__init__()
+        self.policy = policy
+        self.in_keys = list(in_keys)
+        self.out_keys = ["action"]
+
+    def forward(self, td):
+        return self.policy(td)

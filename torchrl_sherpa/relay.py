@@ -102,6 +102,21 @@ class _MixingPolicy(TensorDictModuleBase):
                 out_keys.append(k)
         self.in_keys = in_keys
         self.out_keys = out_keys
+        # steps on which the heuristic acted with a non-finite action: counted on the device,
+        # without a host sync per step; :meth:`check_finite` reads it (at a batch boundary)
+        self.register_buffer("nonfinite_steps", torch.zeros((), dtype=torch.int64), persistent=False)
+
+    def check_finite(self) -> None:
+        """Raises :class:`HeuristicOutputError` naming the heuristic if it acted with a NaN/inf
+        action on any step since the last check (one host sync; the count is then reset)."""
+        n = int(self.nonfinite_steps)
+        if n:
+            self.nonfinite_steps.zero_()
+            raise HeuristicOutputError(
+                f"The heuristic {type(self.heuristic).__name__} acted with non-finite actions (NaN or inf) on "
+                f"{n} step(s): fix its rule (validate_heuristic saw finite actions on its sample states, "
+                "so the bad states came later)."
+            )
 
     def seed(self, seed: int) -> None:
         """Seeds the generator that draws sources (and switch points)."""
@@ -186,6 +201,8 @@ class _MixingPolicy(TensorDictModuleBase):
         # the heuristic runs on every step (it is cheap), so its extra outputs (phase, state)
         # are present on every row and every step, as a collector's preallocated buffer needs
         h_action = self._heuristic_action(tensordict, actor_action.shape)
+        acted_bad = use_h.reshape(batch_shape) & ~torch.isfinite(h_action).reshape(*batch_shape, -1).all(-1)
+        self.nonfinite_steps += acted_bad.sum().to(self.nonfinite_steps.device)
         action = torch.where(use_h, h_action.to(actor_action), actor_action)
         tensordict.set(self.action_key, action)
         tensordict.set(self.source_key, source)

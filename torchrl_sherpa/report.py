@@ -23,14 +23,16 @@ import json
 import logging
 import math
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
+from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.metrics import norm_scores
+from torchrl_sherpa.training.labels import DEFAULT_SEGMENTS, split_segments
+from torchrl_sherpa.training.rundir import RunDir
 
 __all__ = ["Cell", "collect", "fmt", "load_summaries", "table_i", "table_ii", "write_report"]
 
@@ -39,21 +41,30 @@ log = logging.getLogger(__name__)
 #: method order of the tables (others follow alphabetically)
 ORDER = ("sac_her", "td3_her", "rlingua", "herpa", "herpa+pr", "sherpa", "sherpa+pr")
 ABLATION = ("herpa", "sherpa", "herpa+pr", "sherpa+pr")  # Table II columns
-_SEG = re.compile(r"^(?P<base>.+)-seg(?P<n>[0-9]+)$")
+
+
+def _is_ablation(label: str) -> bool:
+    """A label with a non-default segment count (``sherpa-seg5``)."""
+    return split_segments(label)[1] != DEFAULT_SEGMENTS
 
 
 def load_summaries(root: str | os.PathLike) -> list[dict]:
-    """Every ``summary.json`` under ``root`` (unreadable ones are skipped with a warning)."""
+    """Every ``summary.json`` under ``root``, read as a :class:`~torchrl_sherpa.training.RunSummary`
+    (unreadable or malformed ones are skipped with a warning naming the file)."""
     out = []
     for path in sorted(Path(root).rglob("summary.json")):
         try:
-            s = json.loads(path.read_text())
-            s.setdefault("label", s["method"])
-            s["_path"] = str(path.parent)
+            s = RunDir(path.parent).read_summary().to_dict()
+            s["_path"], s["_mtime"] = str(path.parent), path.stat().st_mtime
             out.append(s)
-        except (OSError, ValueError, KeyError) as err:
+        except (OSError, ValueError, TypeError) as err:
             log.warning("skipping %s: %s", path, err)
     return out
+
+
+def _preferred(a: dict, b: dict) -> dict:
+    """Of two summaries of one (task, label, variant, seed): the one that ran more frames, then the newer file."""
+    return max((a, b), key=lambda s: (int(s.get("total_frames") or 0), float(s.get("_mtime", 0.0))))
 
 
 @dataclass
@@ -88,12 +99,26 @@ class Cell:
         return grid, ys.mean(0), ys.std(0, ddof=1) if len(ys) > 1 else np.zeros_like(grid)
 
 
-def collect(summaries: Iterable[dict]) -> dict[tuple[str, str, str], Cell]:
-    """Groups summaries by ``(task, label, variant)``; a seed present twice keeps the newest file."""
+def collect(summaries: Iterable[dict], duplicates: list | None = None) -> dict[tuple[str, str, str], Cell]:
+    """Groups summaries by ``(task, label, variant)``.
+
+    A seed present twice (two run directories of one run, e.g. copied) keeps the summary that
+    ran more frames, then the newer file (:func:`_preferred`); each such case is logged and,
+    when ``duplicates`` is a list, appended to it as ``(kept path, dropped path)``.
+    """
     cells: dict[tuple[str, str, str], Cell] = {}
     for s in summaries:
         key = (s["task"], s["label"], s["variant"])
         cell = cells.setdefault(key, Cell(*key))
+        same = [r for r in cell.runs if int(r["seed"]) == int(s["seed"])]
+        if same:
+            kept = _preferred(same[0], s)
+            dropped = s if kept is same[0] else same[0]
+            log.warning("two summaries of %s seed %s: keeping %s, dropping %s", "/".join(key), s["seed"],
+                        kept.get("_path"), dropped.get("_path"))
+            if duplicates is not None:
+                duplicates.append((kept.get("_path"), dropped.get("_path")))
+            s = kept
         cell.runs = [r for r in cell.runs if int(r["seed"]) != int(s["seed"])] + [s]
     for cell in cells.values():
         cell.runs.sort(key=lambda r: int(r["seed"]))
@@ -138,7 +163,7 @@ def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 def table_i(cells, variant: str = "superior") -> tuple[list[str], list[list[str]]]:
     """Table I: methods × tasks (Max, AUC), Norm, and a heuristic row. Segment ablations are left out."""
     tasks = _tasks(cells)
-    labels = _sort_labels(lab for (t, lab, v) in cells if v == variant and lab != "heuristic" and not _SEG.match(lab))
+    labels = _sort_labels(lab for (t, lab, v) in cells if v == variant and lab != "heuristic" and not _is_ablation(lab))
     aucs = {lab: {t: cells[(t, lab, variant)].stat("auc")[0] for t in tasks if (t, lab, variant) in cells}
             for lab in labels}
     norms = norm_scores(aucs) if aucs else {}
@@ -158,8 +183,6 @@ def table_i(cells, variant: str = "superior") -> tuple[list[str], list[list[str]
 
 
 def _long_horizon(task: str) -> bool:
-    from torchrl_sherpa.envs import TASKS
-
     spec = TASKS.get(task)
     return bool(spec and spec.long_horizon)
 
@@ -220,7 +243,7 @@ def _save(fig, path: Path) -> Path:
 def plot_curves(cells, task: str, variant: str, path: Path) -> Path | None:
     """Fig. 3: one line per method (mean ± std over seeds), the heuristic as a horizontal line."""
     labels = _sort_labels(lab for (t, lab, v) in cells if t == task and v == variant
-                          and lab != "heuristic" and not _SEG.match(lab))
+                          and lab != "heuristic" and not _is_ablation(lab))
     if not labels:
         return None
     fig, ax = _figure(f"{task} ({variant} heuristic)")
@@ -231,15 +254,10 @@ def plot_curves(cells, task: str, variant: str, path: Path) -> Path | None:
     return _save(fig, path)
 
 
-def _segments(label: str) -> tuple[str, int]:
-    m = _SEG.match(label)
-    return (m["base"], int(m["n"])) if m else (label, 2)
-
-
 def _segment_runs(cells, task: str, variant: str, base: str) -> dict[int, Cell]:
     runs = {}
     for (t, lab, v), c in cells.items():
-        b, n = _segments(lab)
+        b, n = split_segments(lab)
         if t == task and v == variant and b == base:
             runs[n] = c
     return runs
@@ -247,7 +265,7 @@ def _segment_runs(cells, task: str, variant: str, base: str) -> dict[int, Cell]:
 
 def _segment_bases(cells, variant: str) -> list[str]:
     """Labels with a segment ablation (``sherpa``, ``sherpa+pr``): those with some ``-seg<n>`` run."""
-    return sorted({m["base"] for (_, lab, v) in cells if v == variant and (m := _SEG.match(lab))})
+    return sorted({split_segments(lab)[0] for (_, lab, v) in cells if v == variant and _is_ablation(lab)})
 
 
 def plot_segments(cells, task: str, variant: str, path: Path, base: str = "sherpa") -> Path | None:
@@ -327,10 +345,15 @@ def write_report(
     """
     summaries = load_summaries(root)
     if not summaries:
+        found = len(list(Path(root).rglob("summary.json")))
+        if found:
+            raise FileNotFoundError(f"{found} summary.json file(s) under {root}, none readable as a run "
+                                    "summary (each is named in a warning above).")
         raise FileNotFoundError(f"No summary.json under {root}: run a sweep first (recipes/sweep.py).")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cells = collect(summaries)
+    duplicates: list = []
+    cells = collect(summaries, duplicates)
     tables = {"table_i": table_i(cells, variant)}
     for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
                     ("heuristic_variants", _variant_table(cells))):
@@ -357,12 +380,17 @@ def write_report(
           f"{len(summaries)} runs; {min(seeds)}–{max(seeds)} seeds per (task, method, variant).\n"]
     for name, (header, rows) in tables.items():
         md += [f"## {titles[name]}\n", _markdown(header, rows)]
+    if duplicates:
+        md.append("## Duplicate runs\n")
+        md.append("Two summaries of one seed: the one that ran more frames (then the newer file) is used.\n")
+        md += [f"- kept `{k}`, dropped `{d}`\n" for k, d in duplicates]
     if figures:
         md.append("## Figures\n")
         md += [f"![{f.stem}]({f.name})\n" for f in figures]
     (out / "report.md").write_text("\n".join(md))
     results = {
         "runs": len(summaries),
+        "duplicates": [{"kept": k, "dropped": d} for k, d in duplicates],
         "cells": [{"task": c.task, "label": c.label, "variant": c.variant, "seeds": c.seeds,
                    "max_success": c.stat("max_success"), "auc": c.stat("auc")} for c in cells.values()],
         "tables": {k: {"header": h, "rows": r} for k, (h, r) in tables.items()},

@@ -1,4 +1,4 @@
-"""Videos of a trained actor and of the heuristic: offscreen rendering, GIF/MP4, eval videos to W&B.
+"""Rendering: offscreen GL for MuJoCo, episodes to frames, frames to GIF/MP4.
 
 * Fetch tasks render with MuJoCo offscreen: ``MUJOCO_GL=egl`` (libEGL + Mesa's software
   rasteriser, no GPU needed; Debian ``libegl1 libgl1-mesa-dri``) or ``MUJOCO_GL=osmesa``
@@ -6,16 +6,14 @@
   and turns a missing or invalid backend into one :class:`GLBackendError` naming the variable
   and the package.
 * Panda tasks render with PyBullet's built-in CPU renderer (no GL needed).
-* :func:`record_run` loads a run's latest checkpoint and writes deterministic episodes of the
-  actor and, side by side (same reset seed) or in their own file, of the heuristic.
-* :class:`VideoHook` renders one eval episode every N evaluations of an
-  :class:`~torchrl_sherpa.training.EvalHook` (``eval.video_every``) into ``<run>/videos/`` and
-  logs it to W&B when the run's logger is W&B.
+* :func:`render_episode` plays one episode through the evaluation path and keeps its frames;
+  :func:`write_video` writes GIF/MP4. Recording a trained run
+  (:func:`torchrl_sherpa.training.record_run`) and eval videos during training
+  (:class:`torchrl_sherpa.training.VideoHook`) are assembled in the training package.
 """
 
 from __future__ import annotations
 
-import atexit
 import ctypes.util
 import logging
 import os
@@ -23,9 +21,17 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-import torch
 
-__all__ = ["GLBackendError", "VideoHook", "ensure_gl", "record_run", "render_episode", "write_video"]
+__all__ = ["GLBackendError", "caption", "ensure_gl", "make_render_env", "pad", "render_episode", "resize", "write_video"]
+
+#: names that moved to the training package (a run's actor and heuristic are assembled there)
+_MOVED = {"record_run": "torchrl_sherpa.training.record_run", "VideoHook": "torchrl_sherpa.training.VideoHook"}
+
+
+def __getattr__(name: str):
+    if name in _MOVED:
+        raise ImportError(f"torchrl_sherpa.video.{name} moved: use {_MOVED[name]}.")
+    raise AttributeError(f"module 'torchrl_sherpa.video' has no attribute {name!r}")
 
 log = logging.getLogger(__name__)
 
@@ -103,29 +109,25 @@ def _gym(env):
     return base._env
 
 
-@torch.no_grad()
 def render_episode(env, policy, max_steps: int, seed: int | None = None) -> tuple[np.ndarray, bool]:
-    """Plays one deterministic episode of ``policy`` in a render env; returns frames ``[T+1, H, W, 3]`` and success."""
-    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+    """Plays one deterministic episode of ``policy`` in a render env (through
+    :func:`~torchrl_sherpa.evaluation.evaluate`); returns frames ``[T+1, H, W, 3]`` and success.
+
+    ``seed`` re-seeds the env first, so two policies rendered with one seed start alike.
+    """
+    from torchrl.envs.utils import ExplorationType
+
+    from torchrl_sherpa.evaluation import evaluate
 
     if seed is not None:
         env.set_seed(seed)
-    frames = []
-    success = False
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        td = env.reset()
-        frames.append(np.asarray(_gym(env).render()))
-        for _ in range(max_steps):
-            td = env.step(policy(td))
-            frames.append(np.asarray(_gym(env).render()))
-            success = bool(td["next", "is_success"].any())
-            if bool(td["next", "done"].any()):
-                break
-            td = step_mdp(td)
-    return np.stack(frames), success
+    frames: list[np.ndarray] = []
+    result = evaluate(env, policy, 1, max_steps, ExplorationType.DETERMINISTIC,
+                      callback=lambda e, td: frames.append(np.asarray(_gym(e).render())))
+    return np.stack(frames), bool(result.outcomes["success"][0])
 
 
-def _caption(frames: np.ndarray, text: str) -> np.ndarray:
+def caption(frames: np.ndarray, text: str) -> np.ndarray:
     from PIL import Image, ImageDraw
 
     out = []
@@ -138,7 +140,7 @@ def _caption(frames: np.ndarray, text: str) -> np.ndarray:
     return np.stack(out)
 
 
-def _resize(frames: np.ndarray, width: int | None) -> np.ndarray:
+def resize(frames: np.ndarray, width: int | None) -> np.ndarray:
     if not width or frames.shape[2] == width:
         return frames
     from PIL import Image
@@ -147,7 +149,7 @@ def _resize(frames: np.ndarray, width: int | None) -> np.ndarray:
     return np.stack([np.asarray(Image.fromarray(f).resize((width, h), Image.BILINEAR)) for f in frames])
 
 
-def _pad(frames: np.ndarray, length: int) -> np.ndarray:
+def pad(frames: np.ndarray, length: int) -> np.ndarray:
     if len(frames) >= length:
         return frames
     return np.concatenate([frames, np.repeat(frames[-1:], length - len(frames), 0)])
@@ -176,142 +178,3 @@ def write_video(frames: Sequence[np.ndarray] | np.ndarray, path: str | os.PathLi
     else:
         raise ValueError(f"Unknown video format {path.suffix!r}: use .gif or .mp4.")
     return path
-
-
-def record_run(
-    run_dir: str | os.PathLike,
-    episodes: int = 4,
-    out: str | os.PathLike | None = None,
-    fmt: str = "mp4",
-    heuristic: str = "side",
-    fps: int = 25,
-    width: int | None = 320,
-    seed: int = 20_000,
-) -> list[Path]:
-    """Renders ``episodes`` deterministic episodes of a run's actor (and its heuristic) to video.
-
-    Args:
-        run_dir: a run directory (``config.yaml``, ``checkpoints/``); a ``method=heuristic`` run
-            records the heuristic alone.
-        episodes: episodes per video; episode ``i`` starts from reset seed ``seed + i`` for both.
-        out: output directory (default ``<run_dir>/videos``).
-        fmt: ``"mp4"`` or ``"gif"``.
-        heuristic: ``"side"`` (actor | heuristic side by side), ``"separate"`` (two files),
-            ``"none"`` (actor only).
-        fps: frames per second.
-        width: width of each panel in pixels (``None``: the renderer's size).
-        seed: reset seed of the first episode (eval envs of training use ``seed + 10_000``).
-
-    Returns:
-        The written files.
-    """
-    from omegaconf import OmegaConf
-
-    from torchrl_sherpa.envs import task_spec
-    from torchrl_sherpa.training.run_eval import load_actor
-    from torchrl_sherpa.training.trainer import make_task_heuristic, run_label
-
-    if heuristic not in ("side", "separate", "none"):
-        raise ValueError(f"heuristic={heuristic!r}: use side, separate or none.")
-    run_dir = Path(run_dir)
-    if not (run_dir / "config.yaml").is_file():
-        raise FileNotFoundError(f"{run_dir} is not a run directory (no config.yaml).")
-    cfg = OmegaConf.load(run_dir / "config.yaml")
-    task, max_steps = cfg.env.task, task_spec(cfg.env.task).max_episode_steps
-    out = Path(out) if out else run_dir / "videos"
-    env = make_render_env(task, seed)
-    try:
-        pi_h = make_task_heuristic(cfg)
-        actor, frames_trained = (None, 0) if cfg.method == "heuristic" else load_actor(run_dir, env, cfg.device)
-        label = run_label(cfg.method, bool(cfg.get("phase_reward", False)), cfg.relay.num_segments)
-        players = ([] if actor is None else [("actor", actor)]) + (
-            [("heuristic", pi_h)] if heuristic != "none" or actor is None else [])
-        clips: dict[str, list[np.ndarray]] = {name: [] for name, _ in players}
-        for i in range(int(episodes)):
-            for name, policy in players:
-                f, ok = render_episode(env, policy, max_steps, seed=seed + i)
-                text = f"{name} ep{i} {'success' if ok else 'fail'}"
-                clips[name].append(_caption(_resize(f, width), text))
-                log.info("%s episode %d: %s (%d frames)", name, i, "success" if ok else "fail", len(f))
-    finally:
-        env.close()
-    stem = f"{label}_seed{cfg.seed}_{frames_trained}frames"
-    written = []
-    if heuristic == "side" and len(players) == 2:
-        eps = []
-        for a, h in zip(clips["actor"], clips["heuristic"]):
-            n = max(len(a), len(h))
-            eps.append(np.concatenate([_pad(a, n), _pad(h, n)], axis=2))
-        written.append(write_video(np.concatenate(eps), out / f"{stem}_actor_vs_heuristic.{fmt}", fps))
-    else:
-        for name, eps in clips.items():
-            written.append(write_video(np.concatenate(eps), out / f"{stem}_{name}.{fmt}", fps))
-    return written
-
-
-class VideoHook:
-    """Renders one deterministic eval episode every ``every`` evaluations; GIF to disk, W&B when enabled.
-
-    Wiring: ``hook.attach(eval_hook)`` appends it to ``eval_hook.callbacks``, which
-    :class:`~torchrl_sherpa.training.EvalHook` calls as ``callback(frames, success)`` after each
-    evaluation (the first is the untrained actor at frame 0, which is evaluation 0).
-
-    Args:
-        task: the run's task (its own render env is built lazily, seed ``seed``).
-        actor: the learned actor (the one the EvalHook evaluates).
-        every: a video at evaluations 0, every, 2·every, …
-        out_dir: where ``eval_<frames>.gif`` go.
-        logger: a torchrl logger; a W&B one also gets ``eval/video`` at the eval frame.
-
-    Examples:
-        >>> hook = VideoHook("FetchReach-v4", actor=None, every=4, out_dir="/tmp/v")
-        >>> hook.due(0), hook.due(1), hook.due(4)
-        (True, False, True)
-    """
-
-    def __init__(self, task: str, actor, every: int, out_dir, logger=None, seed: int = 30_000,
-                 fps: int = 25, width: int = 240) -> None:
-        if every < 1:
-            raise ValueError("eval.video_every must be >= 1 (0 turns the hook off: do not build it).")
-        self.task, self.actor, self.every = task, actor, int(every)
-        self.out_dir, self.logger, self.seed, self.fps, self.width = Path(out_dir), logger, seed, fps, width
-        self.eval_hook = None
-        self.env = None
-        self.written: list[Path] = []
-
-    def due(self, index: int) -> bool:
-        return index % self.every == 0
-
-    def attach(self, eval_hook) -> "VideoHook":
-        self.eval_hook = eval_hook
-        eval_hook.callbacks.append(self)
-        return self
-
-    def __call__(self, frames: int, success: float) -> None:
-        # the evaluation's index is its place in the eval curve (so it survives a resume)
-        index = len(self.eval_hook.curve) - 1 if self.eval_hook is not None else len(self.written) * self.every
-        if not self.due(index):
-            return
-        from torchrl_sherpa.envs import task_spec
-
-        if self.env is None:
-            self.env = make_render_env(self.task, self.seed)
-            atexit.register(self.close)  # before interpreter teardown, while the GL display lives
-        clip, ok = render_episode(self.env, self.actor, task_spec(self.task).max_episode_steps, seed=self.seed)
-        clip = _caption(_resize(clip, self.width), f"{frames} frames {'success' if ok else 'fail'}")
-        path = write_video(clip, self.out_dir / f"eval_{int(frames):09d}.gif", self.fps)
-        self.written.append(path)
-        exp = getattr(self.logger, "experiment", None)
-        if exp is not None and type(self.logger).__name__ == "WandbLogger":
-            import wandb
-
-            payload = {"eval/video": wandb.Video(str(path), format="gif")}
-            if hasattr(self.logger, "_log_payload"):  # keeps torchrl's step axis
-                self.logger._log_payload(payload, step=int(frames))
-            else:
-                exp.log(payload)
-
-    def close(self) -> None:
-        if self.env is not None:
-            self.env.close()
-            self.env = None

@@ -10,7 +10,12 @@ Examples:
 from torchrl_sherpa.heuristics import coords
 from torchrl_sherpa.heuristics.base import Heuristic, RuleHeuristic, exclusive, move_towards
 from torchrl_sherpa.heuristics.long_horizon import FetchBoxPlaceHeuristic, FetchCleanHeuristic, FetchStackHeuristic
-from torchrl_sherpa.heuristics.loading import HeuristicValidationError, load_heuristic, validate_heuristic
+from torchrl_sherpa.heuristics.loading import (
+    HeuristicValidationError,
+    build_heuristic,
+    load_heuristic,
+    validate_heuristic,
+)
 from torchrl_sherpa.heuristics.registry import HEURISTICS, VARIANTS, make_heuristic
 from torchrl_sherpa.heuristics.strategies import (
     PickAndPlaceHeuristic,
@@ -34,6 +39,7 @@ __all__ = [
     "RuleHeuristic",
     "SlideHeuristic",
     "StackHeuristic",
+    "build_heuristic",
     "coords",
     "exclusive",
     "load_heuristic",

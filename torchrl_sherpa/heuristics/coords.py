@@ -5,7 +5,7 @@ The built-in heuristics keep every coordinate of a position in its own ``[*B]`` 
 kernel (:meth:`~torchrl_sherpa.heuristics.Heuristic.compile_core`) then loops once over the batch
 with every operation on contiguous batch rows, which Inductor vectorizes; with ``[*B, 3]``
 tensors it emits an inner loop of 3 per op and leaves it scalar (``benchmarks/heuristic_cost.py``
-and ``docs/benchmarks.md``). Eager mode runs the same number of ops as with ``[*B, 3]`` tensors,
+and ``docs/lab/2026-12-benchmarks-notebook.md``). Eager mode runs the same number of ops as with ``[*B, 3]`` tensors,
 give or take one per coordinate.
 
 Examples:

@@ -11,7 +11,7 @@ import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 
-__all__ = ["HeuristicValidationError", "load_heuristic", "validate_heuristic"]
+__all__ = ["HeuristicValidationError", "build_heuristic", "load_heuristic", "validate_heuristic"]
 
 
 class HeuristicValidationError(ValueError):
@@ -104,3 +104,42 @@ def validate_heuristic(heuristic, env: EnvBase, batch: int = 16, action_key="act
             )
         if bool((cond.sum(-1) > 1).any()):
             raise HeuristicValidationError("conditions() must be mutually exclusive: more than one holds on some state.")
+
+
+def build_heuristic(
+    task: str, variant: str = "superior", source: str | None = None, compile: bool = False, seed: int = 0
+) -> TensorDictModuleBase:
+    """A task's heuristic: the built-in ``variant``, or user code from ``source`` checked by
+    :func:`validate_heuristic` on a probe env of its own.
+
+    The probe env is built and closed here (``make_env(task, seed=seed)``), never the caller's
+    env, so that checking a user heuristic consumes no reset of an evaluation env: the same
+    seeded env then plays the same episodes for a built-in and a loaded heuristic, and an
+    actor and its heuristic pair episode by episode. ``compile=True`` fuses its tensor ops
+    (:meth:`~torchrl_sherpa.heuristics.Heuristic.compile_core`).
+
+    Examples:
+        >>> h = build_heuristic("FetchReach-v4", source="torchrl_sherpa.heuristics.strategies:ReachHeuristic")
+        >>> type(h).__name__
+        'ReachHeuristic'
+    """
+    from torchrl_sherpa.envs import make_env
+    from torchrl_sherpa.heuristics.registry import make_heuristic
+
+    if not source:
+        heuristic = make_heuristic(task, variant)
+    else:
+        heuristic = load_heuristic(source)
+        probe = make_env(task, seed=int(seed))
+        try:
+            validate_heuristic(heuristic, probe)
+        finally:
+            probe.close()
+    if compile:
+        if not hasattr(heuristic, "compile_core"):
+            raise ValueError(
+                "heuristic.compile=true needs a torchrl_sherpa.heuristics.Heuristic subclass "
+                f"(got {type(heuristic).__name__})."
+            )
+        heuristic.compile_core()
+    return heuristic

@@ -1,10 +1,8 @@
-"""Factories the recipes assemble: agent, loss, optimiser, target updater, collector, logger."""
+"""Factories the recipes assemble: agent, loss, optimiser, target updater, collector (loggers: :mod:`~torchrl_sherpa.training.loggers`)."""
 
 from __future__ import annotations
 
-import logging
-import os
-from typing import Any, Sequence
+from typing import Sequence
 
 import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule
@@ -25,6 +23,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_sherpa.envs import POLICY_OBS_KEY
 from torchrl_sherpa.normalization import NormalizedQNet, RunningNorm
+from torchrl_sherpa.training.loggers import make_logger  # noqa: F401  (its old home)
 
 __all__ = [
     "make_sac_actor",
@@ -40,7 +39,6 @@ __all__ = [
     "running_norms",
 ]
 
-log = logging.getLogger(__name__)
 
 _ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 
@@ -340,66 +338,3 @@ def make_collector(
         auto_register_policy_transforms=True,
         trust_policy=True,
     )
-
-
-def _wandb_has_key() -> bool:
-    if os.environ.get("WANDB_API_KEY"):
-        return True
-    try:
-        import netrc
-
-        path = os.environ.get("NETRC", os.path.expanduser("~/.netrc"))
-        if os.path.exists(path):
-            hosts = netrc.netrc(path).hosts
-            return any("wandb" in h for h in hosts)
-    except Exception:  # a malformed netrc is no key
-        return False
-    return False
-
-
-def make_logger(
-    backend: str,
-    run_dir: str,
-    exp_name: str,
-    project: str = "torchrl_sherpa",
-    config: dict[str, Any] | None = None,
-    wandb_id: str | None = None,
-    wandb_mode: str | None = None,
-):
-    """A :mod:`torchrl.record.loggers` logger writing under ``run_dir``.
-
-    ``backend``: ``"csv"``, ``"tensorboard"``, ``"wandb"`` or ``"none"``. For W&B, when no API key
-    is configured (``WANDB_API_KEY`` or a netrc entry) or ``WANDB_MODE`` is ``offline``/``disabled``,
-    the run is logged offline under ``run_dir/wandb`` (sync it later with ``wandb sync``) and
-    a message says so; it never waits on a login prompt.
-    """
-    from torchrl.record.loggers import CSVLogger, TensorboardLogger, WandbLogger
-
-    if backend in (None, "", "none"):
-        return None
-    if backend == "csv":
-        return CSVLogger(exp_name=exp_name, log_dir=run_dir)
-    if backend == "tensorboard":
-        return TensorboardLogger(exp_name=exp_name, log_dir=run_dir)
-    if backend == "wandb":
-        mode = wandb_mode or os.environ.get("WANDB_MODE", "")
-        if mode not in ("offline", "disabled") and not _wandb_has_key():
-            log.warning(
-                "W&B: no API key found (set WANDB_API_KEY or run `wandb login`); logging offline "
-                "to %s/wandb. Upload later with `wandb sync`.",
-                run_dir,
-            )
-            mode = "offline"
-        os.environ.setdefault("WANDB_SILENT", "true")
-        kwargs: dict[str, Any] = {"config": config or {}, "resume": "allow"}
-        if mode == "disabled":
-            kwargs["mode"] = "disabled"
-        return WandbLogger(
-            exp_name=exp_name,
-            offline=mode == "offline",
-            save_dir=run_dir,
-            project=project,
-            id=wandb_id,
-            **kwargs,
-        )
-    raise ValueError(f"Unknown logger backend {backend!r}: use csv, tensorboard, wandb or none.")

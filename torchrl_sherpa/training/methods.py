@@ -1,4 +1,4 @@
-"""Each method is a small set of components on the same Trainer: policy, buffers, loss.
+"""The method registry: each method is one declared :class:`Method` on the same Trainer loop.
 
 ======== ==================================== ===================== ===========================
 method   collection policy                    replay                loss
@@ -8,19 +8,30 @@ herpa    :class:`StepwiseInjectionPolicy` p   D_H / D_RL, B/2 each  SAC
 rlingua  step-wise injection, p decaying      one HER buffer        TD3 (or SAC) + imitation
 sac_her  the SAC actor                        one HER buffer        SAC
 td3_her  TD3 actor + Gaussian noise           one HER buffer        TD3
+heuristic the heuristic alone (learns nothing) –                    –
 ======== ==================================== ===================== ===========================
 
-``method=heuristic`` learns nothing and has no parts (see :func:`~torchrl_sherpa.training.train`).
-:func:`build_method` returns a :class:`MethodParts`; :func:`~torchrl_sherpa.training.build_run`
-plugs them into the one loop.
+A :class:`Method` says how it collects (``collect``), which buffers it fills (``replay``), which
+agent and loss it trains (``agent``, ``wrap_loss``), on which heuristic share its input
+normaliser is fitted, its target-update default and its own config checks. :func:`build_method`
+turns one into :class:`MethodParts` that :func:`~torchrl_sherpa.training.build_run` plugs into
+the loop. Adding a method is one :func:`register_method` call (see ``CONTRIBUTING.md``).
+
+Examples:
+    >>> get_method("sherpa").target_update, get_method("sac_her").replay.__name__
+    ('hard', 'her_replay')
+    >>> "heuristic" in method_names() and not get_method("heuristic").learns
+    True
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import torch
+from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig
 from torch import nn
 from torchrl.envs import EnvBase
@@ -41,14 +52,9 @@ from torchrl_sherpa.training.factories import (
 )
 
 __all__ = [
-    "LEARNING_METHODS", "LinearDecay", "MethodParts", "build_method", "default_target_update",
-    "make_actor_and_losses", "uses_td3",
+    "METHODS", "BuildContext", "LinearDecay", "Method", "MethodParts", "build_method", "get_method",
+    "make_actor_and_losses", "method_names", "register_method", "unregister_method",
 ]
-
-#: methods that learn (``heuristic`` is the seventh, learning-free, method)
-LEARNING_METHODS = ("sherpa", "herpa", "rlingua", "sac_her", "td3_her")
-#: methods that route by source into D_H / D_RL (the others store one HER buffer)
-SOURCE_SPLIT_METHODS = ("sherpa", "herpa")
 
 
 @dataclass
@@ -76,6 +82,24 @@ class LinearDecay:
 
 
 @dataclass
+class BuildContext:
+    """What a method's builders see: the config, the training env, the heuristic, the device,
+    the relay's and the replay's generators, and the normaliser fitting callback."""
+
+    cfg: DictConfig
+    env: EnvBase
+    heuristic: Any
+    device: torch.device
+    generator: torch.Generator
+    rb_generator: torch.Generator
+    fit_norms: Callable[[list[nn.Module], float], int] | None = None
+
+    @property
+    def max_steps(self) -> int:
+        return task_spec(self.cfg.env.task).max_episode_steps
+
+
+@dataclass
 class MethodParts:
     """What a method plugs into the loop.
 
@@ -86,8 +110,7 @@ class MethodParts:
         base_loss: the actor-critic loss whose parameters the optimiser and target updater own.
         replay: :class:`~torchrl_sherpa.SourceSplitReplayBuffer` or :class:`~torchrl_sherpa.her.HERReplay`.
         delayed_terms: loss term -> update period (TD3's delayed actor: ``{"loss_actor": 2}``).
-        norm_frames: env steps spent fitting the input normalisers (see :func:`build_method`).
-        schedule: the injection schedule, if any (advanced by collected frames).
+        norm_frames: env steps spent fitting the input normalisers.
     """
 
     actor: Any
@@ -97,30 +120,202 @@ class MethodParts:
     replay: Any
     delayed_terms: dict[str, int] = field(default_factory=dict)
     norm_frames: int = 0
-    schedule: Callable[[int], float] | None = None
 
 
-def default_target_update(method: str) -> str:
-    """``optim.target_update=auto``: the paper's hard update every 128 steps for SHERPA/HERPA
-    (§V: "critical"), Polyak averaging for the HER baselines (as HER is known to work)."""
-    return "hard" if method in SOURCE_SPLIT_METHODS else "soft"
+# -- collection policies: (ctx, actor, explore) -> the collector's policy -------------------------
+
+def actor_policy(ctx: BuildContext, actor, explore):
+    """The learner alone (with its own exploration: SAC samples, TD3 adds noise)."""
+    return explore
 
 
-def _her_replay(cfg: DictConfig, generator: torch.Generator) -> HERReplay:
-    return HERReplay.make(
-        cfg.env.task,
-        capacity=cfg.replay_buffer.size,
-        batch_size=cfg.replay_buffer.batch_size,
-        her_ratio=float(cfg.her.ratio),
-        strategy=str(cfg.her.strategy),
-        learning_starts=cfg.collector.learning_starts,
-        generator=generator,
+def relay_policy(ctx: BuildContext, actor, explore):
+    """SHERPA's relay (eq. 4): ``relay.num_segments`` contiguous segments per episode."""
+    return RelayPolicy(
+        explore, ctx.heuristic, num_segments=ctx.cfg.relay.num_segments, max_episode_steps=ctx.max_steps,
+        generator=ctx.generator,
     )
 
 
-def uses_td3(cfg: DictConfig) -> bool:
-    """Whether ``cfg.method`` learns a TD3 agent (``td3_her``, ``rlingua`` with ``rlingua.base=td3``)."""
-    return cfg.method == "td3_her" or (cfg.method == "rlingua" and cfg.rlingua.base == "td3")
+def stepwise_policy(ctx: BuildContext, actor, explore):
+    """HERPA: the heuristic acts with probability ``herpa.prob`` at every step."""
+    return StepwiseInjectionPolicy(explore, ctx.heuristic, prob=float(ctx.cfg.herpa.prob), generator=ctx.generator)
+
+
+def decaying_policy(ctx: BuildContext, actor, explore):
+    """RLingua: step-wise injection whose probability decays with the frames collected
+    (:class:`LinearDecay`; the policy's ``step(frames)`` advances it, see ``ScheduleStep``)."""
+    r = ctx.cfg.rlingua
+    schedule = LinearDecay(
+        float(r.prob_start), float(r.prob_end), int(float(r.decay_fraction) * ctx.cfg.collector.total_frames)
+    )
+    return StepwiseInjectionPolicy(explore, ctx.heuristic, prob=schedule, generator=ctx.generator)
+
+
+# -- replay: (ctx, base_loss) -> buffer ------------------------------------------------------------
+
+def split_replay(ctx: BuildContext, base_loss: LossModule) -> SourceSplitReplayBuffer:
+    """D_H / D_RL routed by ``relay_source``, sampled B/2 + B/2 (eq. 2-3, 6-8)."""
+    cfg = ctx.cfg
+    d_h, d_rl = make_source_buffers(cfg.replay_buffer.size, generator=ctx.rb_generator)
+    return SourceSplitReplayBuffer(
+        d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts,
+        keys=list(base_loss.in_keys) if cfg.replay_buffer.store == "loss" else None,
+    )
+
+
+def her_replay(ctx: BuildContext, base_loss: LossModule) -> HERReplay:
+    """One buffer with hindsight relabelling (``her.*``)."""
+    cfg = ctx.cfg
+    return HERReplay.make(
+        cfg.env.task, capacity=cfg.replay_buffer.size, batch_size=cfg.replay_buffer.batch_size,
+        her_ratio=float(cfg.her.ratio), strategy=str(cfg.her.strategy),
+        learning_starts=cfg.collector.learning_starts, generator=ctx.rb_generator,
+    )
+
+
+# -- config checks ---------------------------------------------------------------------------------
+
+def _check_split(cfg: DictConfig) -> None:
+    SourceSplitReplayBuffer._check_batch_size(cfg.replay_buffer.batch_size)
+    if cfg.replay_buffer.store not in ("loss", "all"):
+        raise ValueError(f"replay_buffer.store={cfg.replay_buffer.store!r}: use loss (what the loss reads) or all.")
+
+
+def _check_her(cfg: DictConfig) -> None:
+    if cfg.her.strategy not in ("future", "final", "episode", "random"):
+        raise ValueError(f"her.strategy={cfg.her.strategy!r}: use future, final, episode or random.")
+
+
+def _check_herpa(cfg: DictConfig) -> None:
+    _check_split(cfg)
+
+
+def _check_rlingua(cfg: DictConfig) -> None:
+    _check_her(cfg)
+    if cfg.rlingua.base not in ("td3", "sac"):
+        raise ValueError(f"rlingua.base={cfg.rlingua.base!r}: use td3 (RLingua's own) or sac.")
+
+
+def _rlingua_agent(cfg: DictConfig) -> str:
+    return str(cfg.rlingua.base)
+
+
+def _imitation(cfg: DictConfig, base_loss: LossModule, actor) -> LossModule:
+    """RLingua's ``imitation_weight * mean ||mu(s) - a_H||^2`` over heuristic rows."""
+    return ImitationRegularizedLoss(base_loss, actor, weight=float(cfg.rlingua.imitation_weight))
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method: how it collects, which buffers and loss it uses, its defaults and checks.
+
+    Args:
+        name: the ``method=`` value (and the start of its run label).
+        description: one line for tables and ``--help`` texts.
+        collect: ``(ctx, actor, explore) -> policy`` run by the collector (``None``: no learning).
+        replay: ``(ctx, base_loss) -> buffer`` (:func:`split_replay`, :func:`her_replay`).
+        agent: ``"sac"``, ``"td3"``, or ``cfg -> "sac" | "td3"``.
+        wrap_loss: ``(cfg, base_loss, actor) -> loss`` for an extra term (RLingua's imitation).
+        norm_heuristic_share: the heuristic's share of the steps that fit the input normaliser
+            (0 for methods that never see the heuristic).
+        target_update: ``optim.target_update=auto`` resolves to this (``"hard"`` / ``"soft"``).
+        segments: whether ``relay.num_segments`` applies (the run label gains ``-seg<n>``).
+        phase_rewards: whether ``phase_reward=true`` applies (learning methods only).
+        validate: ``cfg -> None`` raising ``ValueError`` naming the field to fix.
+
+    Examples:
+        >>> m = Method("sherpa_soft", "SHERPA with Polyak targets", collect=relay_policy,
+        ...            replay=split_replay, target_update="soft", segments=True)
+        >>> m.learns, m.agent_kind(None)
+        (True, 'sac')
+    """
+
+    name: str
+    description: str
+    collect: Callable | None = None
+    replay: Callable | None = None
+    agent: str | Callable[[DictConfig], str] = "sac"
+    wrap_loss: Callable | None = None
+    norm_heuristic_share: float = 0.5
+    target_update: str = "hard"
+    segments: bool = False
+    phase_rewards: bool = True
+    validate: Callable[[DictConfig], None] | None = None
+
+    @property
+    def learns(self) -> bool:
+        return self.collect is not None
+
+    def agent_kind(self, cfg: DictConfig | None) -> str:
+        return self.agent(cfg) if callable(self.agent) else self.agent
+
+    def check(self, cfg: DictConfig) -> None:
+        if self.validate is not None:
+            self.validate(cfg)
+
+
+#: the registry: name -> :class:`Method`
+METHODS: dict[str, Method] = {}
+
+
+def register_method(method: Method, replace: bool = False, config_group: bool = True) -> Method:
+    """Adds ``method`` to the registry (``replace=True`` to redefine a name); returns it.
+
+    With ``config_group`` it also becomes an option of Hydra's ``method`` config group
+    (``method=<name>`` on the command line) through the ConfigStore. The built-in methods have
+    theirs as files (``recipes/config/method/<name>.yaml``, which document their knobs) and are
+    registered with ``config_group=False``; a method with a file of its own should be too (Hydra
+    warns when a file and a ConfigStore entry share a name).
+    """
+    if not re.fullmatch(r"[a-z][a-z0-9_]*", method.name):
+        raise ValueError(f"method name {method.name!r}: use lower-case letters, digits and '_' (it names run directories).")
+    if method.name in METHODS and not replace:
+        raise ValueError(f"method {method.name!r} is already registered (pass replace=True to redefine it).")
+    if method.learns and method.replay is None:
+        raise ValueError(f"method {method.name!r} collects but has no replay builder.")
+    METHODS[method.name] = method
+    if config_group:
+        ConfigStore.instance().store(group="method", name=method.name, node={"method": method.name},
+                                     package="_global_")
+    return method
+
+
+def unregister_method(name: str) -> Method:
+    """Removes a method from the registry (and its config group option); returns it."""
+    method = METHODS.pop(name)
+    ConfigStore.instance().repo.get("method", {}).pop(f"{name}.yaml", None)
+    return method
+
+
+def method_names() -> tuple[str, ...]:
+    """The registered method names, in registration order."""
+    return tuple(METHODS)
+
+
+def get_method(name: str) -> Method:
+    """The registered :class:`Method` called ``name``; a ``ValueError`` lists the known ones."""
+    try:
+        return METHODS[str(name)]
+    except KeyError:
+        raise ValueError(f"Unknown method {name!r}. Methods: {', '.join(METHODS)}.") from None
+
+
+for _m in (
+    Method("sherpa", "relay of actor and heuristic segments, D_H/D_RL split, SAC", collect=relay_policy,
+           replay=split_replay, segments=True, validate=_check_split),
+    Method("herpa", "step-wise heuristic injection (herpa.prob), D_H/D_RL split, SAC", collect=stepwise_policy,
+           replay=split_replay, validate=_check_herpa),
+    Method("rlingua", "decaying step-wise injection, HER, TD3/SAC + imitation", collect=decaying_policy,
+           replay=her_replay, agent=_rlingua_agent, wrap_loss=_imitation, target_update="soft",
+           validate=_check_rlingua),
+    Method("sac_her", "SAC with hindsight relabelling", collect=actor_policy, replay=her_replay,
+           norm_heuristic_share=0.0, target_update="soft", validate=_check_her),
+    Method("td3_her", "TD3 with hindsight relabelling", collect=actor_policy, replay=her_replay, agent="td3",
+           norm_heuristic_share=0.0, target_update="soft", validate=_check_her),
+    Method("heuristic", "the heuristic alone (no learning)", phase_rewards=False),
+):
+    register_method(_m, config_group=False)  # their config group files: recipes/config/method/
 
 
 def make_actor_and_losses(
@@ -129,134 +324,56 @@ def make_actor_and_losses(
     device: torch.device | str = "cpu",
     fit_norms: Callable[[list[nn.Module], float], int] | None = None,
 ) -> tuple[nn.Module, LossModule, LossModule, int]:
-    """The method's actor, its base loss (SAC or TD3) and the loss it trains (RLingua's imitation
-    term on top of the base loss); what :func:`build_method` trains and what
+    """The method's actor, its base loss (SAC or TD3) and the loss it trains (with the method's
+    ``wrap_loss`` term); what :func:`build_method` trains and what
     :func:`~torchrl_sherpa.training.load_actor` rebuilds to load a checkpoint into.
 
+    ``fit_norms(modules, heuristic_share)`` is called once the actor and critic exist and before
+    the loss copies them (its target and vmapped critic copies take the fitted statistics).
+
     Returns:
-        ``(actor, base_loss, loss, norm_frames)``; ``norm_frames`` is what ``fit_norms`` used (0
-        without it). See :func:`build_method` for ``fit_norms``.
+        ``(actor, base_loss, loss, norm_frames)``; ``norm_frames`` is what ``fit_norms`` used.
     """
+    method = get_method(cfg.method)
     hidden, act, obs_norm = tuple(cfg.network.hidden), cfg.network.activation, bool(cfg.network.obs_norm)
     qvalue = make_qvalue(env, hidden, act, device=device, obs_norm=obs_norm)
-    td3 = uses_td3(cfg)
+    td3 = method.agent_kind(cfg) == "td3"
     actor = (make_td3_actor if td3 else make_sac_actor)(env, hidden, act, device=device, obs_norm=obs_norm)
-    norm_frames = 0
-    if fit_norms is not None:  # before the loss copies the networks
-        norm_frames = fit_norms([actor, qvalue], 0.0 if cfg.method in ("sac_her", "td3_her") else 0.5)
+    norm_frames = fit_norms([actor, qvalue], method.norm_heuristic_share) if fit_norms is not None else 0
     if td3:
         base_loss = make_td3_loss(
             actor, qvalue, env, gamma=cfg.optim.gamma, policy_noise=cfg.td3.policy_noise, noise_clip=cfg.td3.noise_clip
         )
     else:
         base_loss = make_sac_loss(actor, qvalue, gamma=cfg.optim.gamma, alpha_init=cfg.optim.alpha_init)
-    loss = base_loss
-    if cfg.method == "rlingua":
-        loss = ImitationRegularizedLoss(base_loss, actor, weight=float(cfg.rlingua.imitation_weight))
+    loss = base_loss if method.wrap_loss is None else method.wrap_loss(cfg, base_loss, actor)
     return actor, base_loss, loss, norm_frames
 
 
-def build_method(
-    cfg: DictConfig,
-    env: EnvBase,
-    heuristic,
-    device: torch.device,
-    generator: torch.Generator,
-    rb_generator: torch.Generator,
-    fit_norms: Callable[[list[nn.Module], float], int] | None = None,
-) -> MethodParts:
-    """The components of ``cfg.method`` on ``env`` (see the module table).
-
-    ``fit_norms(modules, heuristic_prob)`` is called once the actor and critic exist and before
-    the loss copies them (its target and vmapped critic copies take the fitted statistics);
-    ``heuristic_prob`` is the heuristic's share of the fitting steps: 0 for the baselines that
-    never see the heuristic, 1/2 otherwise. It returns the env steps it used.
+def build_method(ctx: BuildContext) -> MethodParts:
+    """The components of ``ctx.cfg.method`` (see the module table).
 
     Raises:
         ValueError: for a method that does not learn or does not exist.
     """
-    method = cfg.method
-    if method not in LEARNING_METHODS:
-        raise ValueError(f"build_method: {method!r} is not a learning method ({', '.join(LEARNING_METHODS)}).")
-    actor, base_loss, loss, norm_frames = make_actor_and_losses(cfg, env, device, fit_norms)
-    max_steps = task_spec(cfg.env.task).max_episode_steps
-    if uses_td3(cfg):
-        explore = make_td3_exploration(actor, env, sigma=cfg.td3.exploration_noise)
-        delayed = {"loss_actor": int(cfg.td3.policy_delay)}
-        if method == "rlingua":  # the imitation term belongs to the (delayed) actor update
-            delayed["loss_imitation"] = delayed["loss_actor"]
+    cfg = ctx.cfg
+    method = get_method(cfg.method)
+    if not method.learns:
+        raise ValueError(f"build_method: {method.name!r} learns nothing (no collection policy, no loss).")
+    actor, base_loss, loss, norm_frames = make_actor_and_losses(cfg, ctx.env, ctx.device, ctx.fit_norms)
+    delayed: dict[str, int] = {}
+    if method.agent_kind(cfg) == "td3":
+        explore = make_td3_exploration(actor, ctx.env, sigma=cfg.td3.exploration_noise)
+        # the actor term (and an imitation term on it) enters the gradient every k-th update
+        delayed = {k: int(cfg.td3.policy_delay) for k in ("loss_actor", "loss_imitation")}
     else:
         explore = actor  # SAC explores by sampling its own distribution
-        delayed = {}
-
-    if method == "sherpa":
-        policy = RelayPolicy(
-            actor, heuristic, num_segments=cfg.relay.num_segments, max_episode_steps=max_steps,
-            generator=generator,
-        )
-    elif method == "herpa":
-        policy = StepwiseInjectionPolicy(actor, heuristic, prob=float(cfg.herpa.prob), generator=generator)
-    elif method == "rlingua":
-        r = cfg.rlingua
-        schedule = LinearDecay(
-            float(r.prob_start), float(r.prob_end), int(float(r.decay_fraction) * cfg.collector.total_frames)
-        )
-        policy = StepwiseInjectionPolicy(explore, heuristic, prob=schedule, generator=generator)
-    else:
-        policy = explore
-
-    if method in SOURCE_SPLIT_METHODS:
-        d_h, d_rl = make_source_buffers(cfg.replay_buffer.size, generator=rb_generator)
-        store = cfg.replay_buffer.get("store", "loss")
-        replay = SourceSplitReplayBuffer(
-            d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts,
-            keys=list(base_loss.in_keys) if store == "loss" else None,
-        )
-    else:
-        replay = _her_replay(cfg, rb_generator)
-
     return MethodParts(
         actor=actor,
-        policy=policy,
+        policy=method.collect(ctx, actor, explore),
         loss=loss,
         base_loss=base_loss,
-        replay=replay,
+        replay=method.replay(ctx, base_loss),
         delayed_terms=delayed,
         norm_frames=norm_frames,
-        schedule=getattr(policy, "prob", None) if method == "rlingua" else None,
     )
-
-
-def validate_method_config(cfg: DictConfig) -> None:
-    """Method-specific checks, each naming the field to fix."""
-    method = cfg.method
-    if method in SOURCE_SPLIT_METHODS:
-        SourceSplitReplayBuffer._check_batch_size(cfg.replay_buffer.batch_size)
-        if cfg.replay_buffer.get("store", "loss") not in ("loss", "all"):
-            raise ValueError(
-                f"replay_buffer.store={cfg.replay_buffer.store!r}: use loss (what the loss reads) or all."
-            )
-    if method in ("rlingua", "sac_her", "td3_her"):
-        ratio = float(cfg.her.ratio)
-        if not 0.0 <= ratio <= 1.0:
-            raise ValueError(f"her.ratio={ratio} must be in [0, 1] (0.8 = k 4 future goals per real one).")
-        if cfg.her.strategy not in ("future", "final", "episode", "random"):
-            raise ValueError(f"her.strategy={cfg.her.strategy!r}: use future, final, episode or random.")
-        if cfg.env.num_envs > 1 and cfg.collector.frames_per_batch // cfg.env.num_envs < 1:
-            raise ValueError("collector.frames_per_batch must give every env at least one frame per batch.")
-    if method == "herpa" and not 0.0 <= float(cfg.herpa.prob) <= 1.0:
-        raise ValueError(f"herpa.prob={cfg.herpa.prob} must be in [0, 1].")
-    if method == "rlingua":
-        r = cfg.rlingua
-        if r.base not in ("td3", "sac"):
-            raise ValueError(f"rlingua.base={r.base!r}: use td3 (RLingua's own) or sac.")
-        for name in ("prob_start", "prob_end"):
-            if not 0.0 <= float(r[name]) <= 1.0:
-                raise ValueError(f"rlingua.{name}={r[name]} must be in [0, 1].")
-        if not 0.0 <= float(r.decay_fraction) <= 1.0:
-            raise ValueError(f"rlingua.decay_fraction={r.decay_fraction} must be in [0, 1].")
-        if float(r.imitation_weight) < 0:
-            raise ValueError(f"rlingua.imitation_weight={r.imitation_weight} must be >= 0.")
-    if method in ("td3_her",) or (method == "rlingua" and cfg.rlingua.base == "td3"):
-        if int(cfg.td3.policy_delay) < 1:
-            raise ValueError(f"td3.policy_delay={cfg.td3.policy_delay} must be >= 1.")

@@ -1,10 +1,12 @@
-"""Measuring a trained run: its actor (from a checkpoint) over many seeded episodes.
+"""Measuring over many seeded episodes: a trained run's actor (from a checkpoint) and a heuristic.
 
 A run's own evaluations (``eval.episodes``, 20 by default) are noisy: one 20-episode rate has a
 95% interval ~±20 points wide. :func:`evaluate_run` plays the actor of a checkpoint, alone and
 deterministic, on as many seeded episodes as asked, and optionally the run's heuristic on the
-same episodes (same env seed, same number of envs: :func:`~torchrl_sherpa.training.heuristic_eval.evaluate_heuristic`
-plays them in the same order), so the two rates compare episode for episode.
+same episodes (same env seed and number of envs, same evaluation path: a user heuristic is
+checked on a probe env of its own), so the two compare episode for episode (``"paired"``, with
+the exact McNemar p-value). :func:`evaluate_heuristic` is the heuristic alone (the
+"Heuristic" row of the paper's tables).
 """
 
 from __future__ import annotations
@@ -15,39 +17,45 @@ from pathlib import Path
 
 from torchrl.envs.utils import ExplorationType
 
+from torchrl_sherpa.checkpoint import load_checkpoint
 from torchrl_sherpa.envs import make_env, task_spec
-from torchrl_sherpa.training.evaluation import evaluate
-from torchrl_sherpa.training.heuristic_eval import evaluate_heuristic, outcomes_dict, wilson_interval
+from torchrl_sherpa.evaluation import evaluate
+from torchrl_sherpa.heuristics import build_heuristic
+from torchrl_sherpa.metrics import mcnemar_exact
+from torchrl_sherpa.training.labels import heuristic_id
+from torchrl_sherpa.training.methods import get_method, make_actor_and_losses
+from torchrl_sherpa.training.rundir import RunDir
 
-__all__ = ["load_actor", "evaluate_run"]
-
-
-def _run_config(run_dir: Path):
-    from omegaconf import OmegaConf
-
-    if not (run_dir / "config.yaml").is_file():
-        raise FileNotFoundError(f"{run_dir} is not a run directory (no config.yaml).")
-    cfg = OmegaConf.load(run_dir / "config.yaml")
-    if cfg.method == "heuristic":
-        raise ValueError(f"{run_dir} is a method=heuristic run: it has no actor (recipes/eval_heuristic.py measures the heuristic).")
-    return cfg
+__all__ = ["evaluate_heuristic", "evaluate_run", "load_actor"]
 
 
-def _latest_checkpoint(run_dir: Path) -> Path:
-    from torchrl_sherpa.checkpoint import list_checkpoints
+def _learned_run(run_dir: str | os.PathLike):
+    rundir = RunDir(run_dir)
+    cfg = rundir.read_config()
+    if not get_method(cfg.method).learns:
+        raise ValueError(f"{rundir.path} is a method={cfg.method} run: it has no actor "
+                         "(recipes/eval_heuristic.py measures the heuristic).")
+    return rundir, cfg
 
-    ckpts = list_checkpoints(run_dir / "checkpoints")
-    if not ckpts:
-        raise FileNotFoundError(f"{run_dir} has no checkpoint (checkpoints/ckpt_*): nothing trained to load.")
-    return ckpts[-1]
+
+def _checkpoint(rundir: RunDir, checkpoint: str | os.PathLike | None) -> Path:
+    if checkpoint is not None:
+        return Path(checkpoint)
+    latest = rundir.latest_checkpoint()
+    if latest is None:
+        raise FileNotFoundError(f"{rundir.path} has no checkpoint (checkpoints/ckpt_*): nothing trained to load.")
+    return latest
+
+
+def _loss_state(state: dict) -> dict:
+    return state["parts"]["loss"] if "parts" in state else state["loss"]
 
 
 def load_actor(run_dir: str | os.PathLike, env, device: str = "cpu", checkpoint: str | os.PathLike | None = None):
     """The actor of a run with the weights (and input normaliser) of a checkpoint.
 
     Builds the method's actor and loss as training does
-    (:func:`~torchrl_sherpa.training.methods.make_actor_and_losses`: SAC, or TD3 for ``td3_her``
-    and ``rlingua.base=td3``, RLingua's imitation wrapper included) and loads the checkpoint's
+    (:func:`~torchrl_sherpa.training.methods.make_actor_and_losses`) and loads the checkpoint's
     loss state into them. ``checkpoint``: a ``ckpt_*`` directory; default: the run's latest.
 
     Returns:
@@ -55,19 +63,42 @@ def load_actor(run_dir: str | os.PathLike, env, device: str = "cpu", checkpoint:
 
     Raises:
         FileNotFoundError: the run has no ``config.yaml`` or no checkpoint.
-        ValueError: the run is ``method=heuristic`` (no actor).
+        ValueError: the run's method learns nothing (no actor).
     """
-    from torchrl_sherpa.checkpoint import load_checkpoint
-    from torchrl_sherpa.training.methods import make_actor_and_losses
-
-    run_dir = Path(run_dir)
-    cfg = _run_config(run_dir)
-    checkpoint = _latest_checkpoint(run_dir) if checkpoint is None else checkpoint
+    rundir, cfg = _learned_run(run_dir)
+    path = _checkpoint(rundir, checkpoint)
     actor, _, loss, _ = make_actor_and_losses(cfg, env, device)
-    state = load_checkpoint(checkpoint)
-    loss.load_state_dict(state["loss"])
+    state = load_checkpoint(path)
+    loss.load_state_dict(_loss_state(state))
     actor.eval()
     return actor, int(state["frames"])
+
+
+def evaluate_heuristic(
+    task: str, variant: str = "superior", episodes: int = 500, seed: int = 0, num_envs: int = 10,
+    source: str | None = None, outcomes_gamma: float | None = None,
+) -> dict:
+    """Success of a task's heuristic over ``episodes`` seeded episodes, with a 95% interval.
+
+    ``source`` loads user code (checked on a probe env, not on the evaluation env). With
+    ``outcomes_gamma`` set, the result also holds ``"outcomes"``: how the episodes went
+    (:func:`~torchrl_sherpa.evaluation.summarize_outcomes` at that γ, and per-episode lists).
+
+    Examples:
+        >>> r = evaluate_heuristic("FetchReach-v4", episodes=4, num_envs=2)
+        >>> r["success"], r["variant"]
+        (1.0, 'superior')
+    """
+    heuristic = build_heuristic(task, variant, source, seed=seed)
+    env = make_env(task, num_envs=num_envs, seed=seed)
+    try:
+        n = math.ceil(episodes / num_envs) * num_envs
+        played = evaluate(env, heuristic, n, task_spec(task).max_episode_steps, ExplorationType.RANDOM,
+                          1.0 if outcomes_gamma is None else outcomes_gamma)
+    finally:
+        env.close()
+    return {"task": task, "variant": heuristic_id(variant, source), "source": source, "seed": seed,
+            **played.to_dict(outcomes=outcomes_gamma is not None)}
 
 
 def evaluate_run(
@@ -88,16 +119,16 @@ def evaluate_run(
         episodes: rounded up to a multiple of ``num_envs``.
         seed, num_envs: the evaluation envs (``make_env(task, num_envs, seed)``).
         checkpoint: a ``ckpt_*`` directory; default: the latest.
-        heuristic: also play the run's heuristic (its variant or user source) on the same episodes.
+        heuristic: also play the run's heuristic (its variant or user source) on the same
+            episodes; ``"paired"`` then counts the episodes both, only the actor, only the
+            heuristic and neither solved, with the exact McNemar p-value (``"mcnemar_p"``).
         outcomes: also say how the episodes went (``"outcomes"``:
-            :func:`~torchrl_sherpa.training.evaluation.summarize_outcomes`, with per-episode lists),
-            for the heuristic too; with ``heuristic``, ``"paired"`` counts the episodes both, only
-            the actor and only the heuristic solved.
+            :func:`~torchrl_sherpa.evaluation.summarize_outcomes`, with per-episode lists).
         gamma: the discount of the outcomes' returns; default: the run's ``optim.gamma``.
 
     Returns:
         A dict: ``task``, ``method``, ``run``, ``checkpoint``, ``frames``, ``episodes``, ``seed``,
-        ``success``, ``ci95`` (and ``heuristic``: :func:`evaluate_heuristic`'s dict; ``outcomes``,
+        ``success``, ``ci95`` (and ``heuristic``: :func:`evaluate_heuristic`'s dict; ``outcomes``;
         ``paired``).
 
     Examples:
@@ -107,39 +138,32 @@ def evaluate_run(
     """
     if episodes < 1 or num_envs < 1:
         raise ValueError(f"episodes ({episodes}) and num_envs ({num_envs}) must be >= 1.")
-    run_dir = Path(run_dir)
-    cfg = _run_config(run_dir)
+    rundir, cfg = _learned_run(run_dir)
     task = cfg.env.task
-    checkpoint = _latest_checkpoint(run_dir) if checkpoint is None else Path(checkpoint)
+    path = _checkpoint(rundir, checkpoint)
+    gamma = float(cfg.optim.gamma) if gamma is None else float(gamma)
+    n = math.ceil(episodes / num_envs) * num_envs
     env = make_env(task, num_envs=num_envs, seed=seed, device=device)
     try:
-        actor, frames = load_actor(run_dir, env, device=device, checkpoint=checkpoint)
-        n = math.ceil(episodes / num_envs) * num_envs
-        if outcomes and gamma is None:
-            gamma = float(cfg.optim.gamma)
-        rate, played = evaluate(env, actor, n, task_spec(task).max_episode_steps, ExplorationType.DETERMINISTIC,
-                                gamma if outcomes else None)
+        actor, frames = load_actor(rundir.path, env, device=device, checkpoint=path)
+        played = evaluate(env, actor, n, task_spec(task).max_episode_steps, ExplorationType.DETERMINISTIC, gamma)
     finally:
         env.close()
-    k = round(rate * n)
-    result = {
-        "task": task, "method": cfg.method, "run": str(run_dir), "checkpoint": str(checkpoint), "frames": frames,
-        "episodes": n, "seed": seed, "success": rate, "ci95": list(wilson_interval(k, n)),
-    }
-    if outcomes:
-        result["outcomes"] = outcomes_dict(played, gamma)
+    result = {"task": task, "method": cfg.method, "run": str(rundir.path), "checkpoint": str(path),
+              "frames": frames, "seed": seed, **played.to_dict(outcomes=outcomes)}
     if heuristic:
-        result["heuristic"] = evaluate_heuristic(
-            task, cfg.heuristic.variant, n, seed=seed, num_envs=num_envs, source=cfg.heuristic.get("source"),
-            outcomes_gamma=gamma if outcomes else None,
-        )
-    if outcomes and heuristic:
-        a = result["outcomes"]["per_episode"]["success"]
-        h = result["heuristic"]["outcomes"]["per_episode"]["success"]
-        result["paired"] = {
-            "both": sum(x and y for x, y in zip(a, h)),
-            "actor_only": sum(x and not y for x, y in zip(a, h)),
-            "heuristic_only": sum(y and not x for x, y in zip(a, h)),
-            "neither": sum(not x and not y for x, y in zip(a, h)),
+        h = evaluate_heuristic(task, cfg.heuristic.variant, n, seed=seed, num_envs=num_envs,
+                               source=cfg.heuristic.get("source"), outcomes_gamma=gamma)
+        a_wins = played.outcomes["success"].tolist()
+        h_wins = h["outcomes"]["per_episode"]["success"]
+        if not outcomes:
+            del h["outcomes"]
+        result["heuristic"] = h
+        pairs = list(zip(a_wins, h_wins))
+        paired = {
+            "both": sum(a and b for a, b in pairs), "actor_only": sum(a and not b for a, b in pairs),
+            "heuristic_only": sum(b and not a for a, b in pairs), "neither": sum(not a and not b for a, b in pairs),
         }
+        paired["mcnemar_p"] = mcnemar_exact(paired["actor_only"], paired["heuristic_only"])
+        result["paired"] = paired
     return result

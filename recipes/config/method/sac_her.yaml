@@ -1,0 +1,3 @@
+# @package _global_
+# SAC + HER (her.ratio, her.strategy); Polyak targets (optim.tau).
+method: sac_her

@@ -1,0 +1,303 @@
+"""Reliability, round two: resume from the run's own config, checkpoint fallback, the run
+directory lock, declared ranges, a heuristic that turns NaN at run time, skipped updates, W&B
+without a network, double Ctrl-C, report inputs of the wrong shape, a full disk."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from test_reliability import launch, wait_for_checkpoint
+from test_training import ROOT, TINY
+
+from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints, load_checkpoint
+from torchrl_sherpa.relay import HeuristicOutputError
+from torchrl_sherpa.training import (
+    GuardedOptimizationStepper,
+    NonFiniteLossError,
+    RunDir,
+    RunSummary,
+    evaluate_heuristic,
+    make_config,
+    train,
+    validate_config,
+)
+from torchrl_sherpa.training.resume import ResumeRefused
+from torchrl_sherpa.training.rundir import RunDirLocked
+
+RECIPE = str(ROOT / "recipes" / "sherpa_sac.py")
+SHORT = [a for a in TINY if not a.startswith(("collector.total_frames", "checkpoint.keep"))]
+SHORT += ["collector.total_frames=300", "checkpoint.keep=10"]
+
+
+def recipe(*args, timeout=300, env=None):
+    env = dict(os.environ, WANDB_MODE="offline", **(env or {}))
+    return subprocess.run([sys.executable, RECIPE, *args], capture_output=True, text=True, timeout=timeout,
+                          env=env, stdin=subprocess.DEVNULL)
+
+
+@pytest.fixture
+def stopped_run(tmp_path):
+    """A FetchReach run of 300 frames, cut back to its frame-200 checkpoint (as if stopped there)."""
+    train(make_config(SHORT), tmp_path)
+    (tmp_path / "summary.json").unlink()
+    ckpts = list_checkpoints(tmp_path / "checkpoints")
+    assert [p.name[-3:] for p in ckpts] == ["100", "200", "300"]
+    import shutil
+
+    shutil.rmtree(ckpts[-1])
+    return tmp_path
+
+
+# 1. resume reads the run's own config -------------------------------------------------------------
+
+def test_resume_with_only_the_run_dir_continues_as_configured(stopped_run):
+    before = (stopped_run / "config.yaml").read_text()
+    out = recipe(f"resume={stopped_run}")  # the defaults say FetchPush-v4, 50,000 frames
+    assert out.returncode == 0, out.stderr[-3000:]
+    s = RunDir(stopped_run).read_summary()
+    assert s.task == "FetchReach-v4" and s.total_frames == 300 and s.eval_curve["frames"] == [0, 100, 200, 300]
+    assert s.resumed_from.endswith("ckpt_000000000200")
+    assert (stopped_run / "config.yaml").read_text() == before
+    assert f"run directory: {stopped_run}" in out.stdout
+
+
+def test_resume_refuses_changed_keys_listing_each(stopped_run):
+    cfg = make_config([*SHORT, f"resume={stopped_run}", "seed=1", "optim.gamma=0.9"])
+    with pytest.raises(ResumeRefused, match=r"seed: 0 -> 1; optim\.gamma: 0\.95 -> 0\.9"):
+        train(cfg, stopped_run, overrides=[f"resume={stopped_run}", "seed=1", "optim.gamma=0.9"])
+    # a changed network is refused before anything is built, not by a tensordict error
+    cfg = make_config([*SHORT, f"resume={stopped_run}", "network.hidden=[64]"])
+    with pytest.raises(ResumeRefused, match=r"network\.hidden: \[32, 32\] -> \[64\]"):
+        train(cfg, stopped_run, overrides=[f"resume={stopped_run}", "network.hidden=[64]"])
+    assert not list(stopped_run.glob("config.resume-*"))
+    # a start without resume= would lose the trained state: refused, naming both ways on
+    with pytest.raises(CheckpointError, match=r"holds a run .* resume=.* force=true"):
+        train(make_config(SHORT), stopped_run)
+
+
+def test_a_safe_change_is_applied_and_recorded(stopped_run):
+    cfg = make_config([*SHORT, f"resume={stopped_run}", "collector.total_frames=400"])
+    summary = train(cfg, stopped_run, overrides=[f"resume={stopped_run}", "collector.total_frames=400"])
+    assert summary["total_frames"] == 400
+    assert OmegaConf.load(stopped_run / "config.resume-1.yaml").collector.total_frames == 400
+    assert summary["wall_time_s"] > load_checkpoint(list_checkpoints(stopped_run / "checkpoints")[0])["wall_time_s"]
+
+
+# 4. a corrupt newest checkpoint, an explicit one, a stray .tmp ------------------------------------
+
+@pytest.mark.parametrize("what", ["state", "buffer"])
+def test_a_corrupt_newest_checkpoint_falls_back_to_the_one_before(stopped_run, what, caplog):
+    newest = list_checkpoints(stopped_run / "checkpoints")[-1]
+    bad = newest / "state.pt" if what == "state" else newest / "d_rl" / "buffer.pt"
+    bad.write_bytes(bad.read_bytes()[: 200])
+    (stopped_run / "checkpoints" / "ckpt_000000000250.tmp").mkdir()  # a write cut off
+    with caplog.at_level("WARNING"):
+        summary = train(make_config([*SHORT, "resume=auto"]), stopped_run)
+    assert summary["resumed_from"].endswith("ckpt_000000000100") and summary["total_frames"] == 300
+    assert str(bad) in caplog.text and "ckpt_000000000250.tmp" in caplog.text
+    assert not list((stopped_run / "checkpoints").glob("*.tmp"))
+
+
+def test_resume_names_a_checkpoint_explicitly(stopped_run):
+    first = list_checkpoints(stopped_run / "checkpoints")[0]
+    summary = train(make_config([*SHORT, f"resume={first}"]), stopped_run / "ignored")
+    assert summary["resumed_from"] == str(first) and summary["eval_curve"]["frames"] == [0, 100, 200, 300]
+
+
+# 5. one process per run directory ------------------------------------------------------------------
+
+def test_a_second_process_on_a_run_directory_is_refused(tmp_path):
+    with RunDir(tmp_path).lock():
+        out = recipe(*TINY, f"hydra.run.dir={tmp_path}")
+        with pytest.raises(RunDirLocked, match=f"pid {os.getpid()}"):
+            train(make_config(TINY), tmp_path)
+    assert out.returncode == 2 and f"in use by another process (pid {os.getpid()})" in out.stderr
+    assert "Traceback" not in out.stderr and not (tmp_path / "summary.json").exists()
+
+
+# 3. declared ranges ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("override,message", [
+    ("optim.gamma=1.5", "optim.gamma=1.5 is out of range: it must be in [0, 1]"),
+    ("optim.lr=-1e-3", "optim.lr=-0.001 is out of range: it must be > 0"),
+    ("optim.utd_ratio=-1", "optim.utd_ratio=-1.0 is out of range: it must be > 0"),
+    ("checkpoint.every_frames=0", "checkpoint.every_frames=0 is out of range: it must be >= 1"),
+    ("collector.frames_per_batch=0", "collector.frames_per_batch=0 is out of range: it must be >= 1"),
+    ("env.num_envs=0", "env.num_envs=0 is out of range: it must be >= 1"),
+    ("device=cuda" if not torch.cuda.is_available() else "device=cuda:99", "device='cuda"),
+    ("replay_buffer.batch_size=20000", "replay_buffer.batch_size=20000 is larger than replay_buffer.size=10000"),
+])
+def test_every_numeric_field_has_a_checked_range(override, message):
+    with pytest.raises(ValueError) as err:
+        validate_config(make_config([*TINY, override]))
+    assert message in str(err.value)
+
+
+# 2. a heuristic that turns NaN at run time; skipped updates -------------------------------------
+
+NAN_LATER = textwrap.dedent('''
+    import torch
+    from torchrl_sherpa.heuristics import Heuristic, exclusive
+
+    class NaNLater(Heuristic):
+        """Reaches on the states validation shows it; NaN from its 40th call on."""
+        condition_names = ("near",)
+        calls = 0
+
+        def conditions(self, observation, goal):
+            return exclusive([(observation[..., :3] - goal).norm(dim=-1) < 0.05])
+
+        def act(self, observation, goal, conditions):
+            type(self).calls += 1
+            action = torch.zeros(*observation.shape[:-1], 4)
+            action[..., :3] = (10 * (goal - observation[..., :3])).clamp(-1, 1)
+            return action if type(self).calls < 40 else torch.full_like(action, float("nan"))
+''')
+
+
+def test_a_heuristic_that_turns_nan_stops_the_run_naming_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT (its NaN warnings) to the working directory
+    src = tmp_path / "nan_later.py"
+    src.write_text(NAN_LATER)
+    cfg = make_config([*TINY, f"heuristic.source={src}:NaNLater", "network.obs_norm=false",
+                       "eval.heuristic_baseline=false"])
+    with pytest.raises(HeuristicOutputError, match=r"NaNLater acted with non-finite actions .* on \d+ step"):
+        train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "summary.json").exists()
+    r = evaluate_heuristic("FetchReach-v4", episodes=2, num_envs=2, source=f"{src}:NaNLater")
+    assert r["nonfinite_action_steps"] > 0
+
+
+class _Trainer:
+    """The part of a Trainer the stepper uses."""
+
+    collected_frames = 0
+
+    def __init__(self, loss):
+        self.loss, self.optimizer = loss, torch.optim.SGD([loss], lr=0.1)
+
+    def compute_loss(self, batch):
+        from tensordict import TensorDict
+
+        return TensorDict({"loss_x": self.loss * batch["w"]}, [])
+
+
+def test_skipping_stops_once_most_recent_updates_were_skipped():
+    from tensordict import TensorDict
+
+    trainer = _Trainer(torch.nn.Parameter(torch.ones(())))
+    stepper = GuardedOptimizationStepper("skip", max_skipped=0.5, window=10)
+    for _ in range(12):  # one bad batch in three: never more than half of the last ten
+        for w in (1.0, 1.0, float("nan")):
+            stepper.step(trainer, TensorDict({"w": torch.tensor(w)}, []))
+    assert stepper.skipped == 12 and stepper.updates == 24
+    with pytest.raises(NonFiniteLossError, match=r"of the last 10 updates .* optim\.max_skipped=0\.5"):
+        for _ in range(10):
+            stepper.step(trainer, TensorDict({"w": torch.tensor(float("nan"))}, []))
+
+
+# 6. W&B with a key but no server ------------------------------------------------------------------
+
+def test_wandb_with_a_key_and_an_unreachable_server_goes_offline(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    code = textwrap.dedent(f'''
+        import time
+        from torchrl_sherpa.training.loggers import make_logger
+        t0 = time.time()
+        logger = make_logger("wandb", {str(tmp_path)!r}, "t")
+        print("offline", logger.offline, "seconds", time.time() - t0)
+        logger.log_scalar("x", 1.0, step=1)
+        logger.experiment.finish()
+    ''')
+    env = {k: v for k, v in os.environ.items() if k != "WANDB_MODE"}
+    env.update(WANDB_API_KEY="0" * 40, WANDB_BASE_URL=f"http://127.0.0.1:{port}", HOME=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    seconds = float(out.stdout.split("seconds")[-1])
+    assert "offline True" in out.stdout and seconds < 30
+    assert "the server did not answer" in out.stderr and list((tmp_path / "wandb").glob("offline-run-*"))
+
+
+# 7. two Ctrl-C in a row ----------------------------------------------------------------------------
+
+def test_a_second_ctrl_c_waits_for_the_checkpoint(tmp_path):
+    proc = launch(tmp_path, "collector.frames_per_batch=50")  # ~1 s a batch: the second lands inside it
+    wait_for_checkpoint(tmp_path, proc)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err[-3000:]
+    assert "SIGINT again" in out + err  # Hydra's log goes to stdout
+    assert "Continue with: python recipes/sherpa_sac.py resume=" in err
+    assert "Traceback" not in err
+    last = load_checkpoint(list_checkpoints(tmp_path / "checkpoints")[-1])
+    assert 100 <= last["frames"] < 600
+
+
+# 8. the report: summaries of the wrong shape, duplicate seeds --------------------------------------
+
+def _summary(root: Path, name: str, frames: int, seed: int = 0) -> Path:
+    s = RunSummary.from_curve([0, frames], [0.0, 1.0], task="FetchReach-v4", method="sherpa", label="sherpa",
+                              variant="superior", seed=seed)
+    RunDir(root / name).write_summary(s)
+    return root / name / "summary.json"
+
+
+def test_report_skips_malformed_summaries_and_resolves_duplicate_seeds(tmp_path, caplog):
+    from torchrl_sherpa.report import write_report
+
+    runs = tmp_path / "runs"
+    _summary(runs, "a", 100)
+    _summary(runs, "b", 200)  # the same seed, more frames: kept
+    _summary(runs, "c", 100, seed=1)
+    bad = {"list": [], "null": None, "no_task": {"method": "sherpa", "seed": 0, "eval_curve": {}},
+           "no_curve": {"task": "T", "method": "sherpa", "seed": 0}}
+    for name, data in bad.items():
+        (runs / name).mkdir(parents=True)
+        (runs / name / "summary.json").write_text(json.dumps(data))
+    with caplog.at_level("WARNING"):
+        result = write_report(runs, tmp_path / "out")
+    assert result["runs"] == 3
+    for name in bad:
+        assert str(runs / name / "summary.json") in caplog.text
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert f"kept `{runs / 'b'}`, dropped `{runs / 'a'}`" in md
+    with pytest.raises(FileNotFoundError, match="4 summary.json file.* none readable"):
+        for name in ("a", "b", "c"):
+            (runs / name / "summary.json").unlink()
+        write_report(runs, tmp_path / "out2")
+
+
+# 9. a full disk ------------------------------------------------------------------------------------
+
+def test_a_failed_checkpoint_write_says_so_and_keeps_the_older_ones(tmp_path, monkeypatch):
+    from torchrl_sherpa import checkpoint
+
+    older = checkpoint.save_checkpoint(tmp_path, 100, {"x": 1})
+    real_save = torch.save
+
+    def full_disk(obj, f, *a, **k):
+        if str(f).endswith("state.pt") and "000000000200" in str(f):
+            raise RuntimeError("[enforce fail at inline_container.cc:778] . PytorchStreamWriter failed writing "
+                               "file data/0: file write failed")
+        return real_save(obj, f, *a, **k)
+
+    monkeypatch.setattr(checkpoint.torch, "save", full_disk)
+    with pytest.raises(CheckpointError, match=r"Could not write the checkpoint at frame 200 .* MiB free"):
+        checkpoint.save_checkpoint(tmp_path, 200, {"x": 2})
+    assert list_checkpoints(tmp_path) == [older] and not list(tmp_path.glob("*.tmp"))

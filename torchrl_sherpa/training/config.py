@@ -1,0 +1,336 @@
+"""The typed configuration of a run: one dataclass per section, defaults and their reasons.
+
+Hydra composes ``recipes/config/sherpa_sac.yaml`` on top of :class:`SherpaConfig` (stored in
+Hydra's ``ConfigStore`` as ``sherpa_sac_schema`` when this module is imported), so a wrong type
+or an unknown key is refused by Hydra itself, naming the field
+(``relay.num_segments=two`` → "Value 'two' of type 'str' could not be converted to Integer …
+full_key: relay.num_segments"). ``method=<name>`` picks a file of the ``method`` config group
+(``recipes/config/method/<name>.yaml``), one per entry of the method registry
+(:mod:`torchrl_sherpa.training.methods`). :func:`validate_config` adds the checks a type cannot
+express (ranges, divisibility, the task's episode length). :func:`make_config` builds the same
+config without Hydra, for code and tests.
+
+Examples:
+    >>> cfg = make_config(["env.task=FetchReach-v4", "method=herpa", "herpa.prob=0.3"])
+    >>> cfg.method, cfg.herpa.prob, cfg.relay.num_segments
+    ('herpa', 0.3, 2)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any, List, Optional, Sequence
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_sherpa.envs import task_spec
+from torchrl_sherpa.heuristics import make_heuristic
+from torchrl_sherpa.training.labels import register_resolvers
+from torchrl_sherpa.training.methods import get_method
+
+__all__ = [
+    "SherpaConfig", "check_device", "check_ranges", "check_stop_at", "make_config", "register_configs",
+    "resolve_device", "validate_config",
+]
+
+
+def _r(default, lo=None, hi=None, above: bool = False):
+    """A config field with a declared range: ``lo <= x <= hi`` (``lo < x`` with ``above``);
+    :func:`check_ranges` checks every one before anything is built."""
+    return field(default=default, metadata={"range": (lo, hi, above)})
+
+
+@dataclass
+class EnvConfig:
+    task: str = "FetchPush-v4"
+    num_envs: int = _r(1, 1)
+    parallel: bool = False
+    #: training episodes of tasks that end on success (panda-gym) go on to the step limit, so the
+    #: reward pays for keeping the object at the goal (as Fetch does); evaluation is unchanged
+    continue_on_success: bool = False
+
+
+@dataclass
+class HeuristicConfig:
+    variant: str = "superior"  #: superior | inferior (paper §IV-C-3)
+    #: path/to/file.py:ClassName or module:ClassName (user code, checked on a probe env first)
+    source: Optional[str] = None
+    compile: bool = False  #: fuse the heuristic's tensor ops with torch.compile (large batches)
+
+
+@dataclass
+class RelayConfig:
+    num_segments: int = _r(2, 1)  #: contiguous segments per episode (paper: 2; ablations 1, 3, 5, 10)
+
+
+@dataclass
+class HerpaConfig:
+    prob: float = _r(0.5, 0, 1)  #: per-step probability that the heuristic acts (method=herpa)
+
+
+@dataclass
+class RLinguaConfig:
+    """RLingua (Chen et al., RA-L 2024): the heuristic acts with a probability that decays
+    linearly from ``prob_start`` to ``prob_end`` over the first ``decay_fraction`` of
+    ``collector.total_frames``; the actor loss gains ``imitation_weight * mean ||mu(s) - a_H||^2``
+    over heuristic, non-relabelled rows."""
+
+    base: str = "td3"  #: td3 (RLingua's own) | sac
+    prob_start: float = _r(1.0, 0, 1)
+    prob_end: float = _r(0.0, 0, 1)
+    decay_fraction: float = _r(0.5, 0, 1)
+    imitation_weight: float = _r(1.0, 0)
+
+
+@dataclass
+class HERConfig:
+    ratio: float = _r(0.8, 0, 1)  #: share of relabelled goals (0.8 = k=4 future goals per real one)
+    strategy: str = "future"  #: future | final | episode | random
+
+
+@dataclass
+class TD3Config:
+    exploration_noise: float = _r(0.1, 0)  #: std of the Gaussian action noise while collecting
+    policy_noise: float = _r(0.2, 0)  #: target policy smoothing
+    noise_clip: float = _r(0.5, 0)
+    policy_delay: int = _r(2, 1)  #: actor (and imitation) updates every 2nd gradient step
+
+
+@dataclass
+class CollectorConfig:
+    total_frames: int = _r(50_000, 1)
+    frames_per_batch: int = _r(10, 1)
+    #: stored transitions before the first update (the policy acts from the start, so every
+    #: frame carries its true relay_source; see SourceSplitReplayBuffer)
+    learning_starts: int = _r(1_000, 0)
+
+
+@dataclass
+class ReplayBufferConfig:
+    size: int = _r(1_000_000, 1)
+    batch_size: int = _r(512, 1)
+    #: loss: keep only what the loss reads (+ relay_source) | all: every collected entry
+    store: str = "loss"
+
+
+@dataclass
+class OptimConfig:
+    lr: float = _r(1.0e-3, 0, above=True)
+    alpha_lr: float = _r(1.0e-3, 0, above=True)
+    alpha_init: float = _r(1.0, 0, above=True)
+    gamma: float = _r(0.95, 0, 1)
+    utd_ratio: float = _r(1.0, 0, above=True)  #: gradient steps per env step
+    #: auto: the method's own (hard for sherpa/herpa, paper §V "critical"; soft for the HER ones)
+    target_update: str = "auto"
+    hard_update_interval: int = _r(128, 1)  #: gradient steps between hard copies
+    tau: float = _r(0.05, 0, 1, above=True)  #: soft updates only (the HER-known-good 0.05)
+    on_nonfinite: str = "raise"  #: raise | skip
+    #: with skip: stop once more than this share of the last skip_window updates were skipped
+    max_skipped: float = _r(0.5, 0, 1)
+    skip_window: int = _r(100, 1)
+    #: auto | true | false: PyTorch's fused Adam kernel (auto: where the device has it)
+    fused: Any = "auto"
+
+
+@dataclass
+class NetworkConfig:
+    hidden: List[int] = field(default_factory=lambda: [256, 256, 256])
+    activation: str = "relu"
+    obs_norm: bool = True
+    obs_norm_episodes: int = _r(10, 0)  #: episodes (heuristic + random actions) that fit the frozen normaliser
+
+
+@dataclass
+class EvalConfig:
+    every_frames: int = _r(2_500, 1)
+    episodes: int = _r(20, 1)
+    num_envs: int = _r(5, 1)
+    heuristic_baseline: bool = True  #: also evaluate the heuristic alone once, for the summary
+    video_every: int = _r(0, 0)  #: an eval episode as GIF in videos/ (and to W&B) every N evaluations; 0 = off
+    #: stop (complete, summary.json written) at the first evaluation with success >= this rate;
+    #: null = run all collector.total_frames. The summary's AUC then covers the frames run.
+    stop_at_success: Optional[float] = _r(None, 0, 1)
+
+
+@dataclass
+class CheckpointConfig:
+    every_frames: int = _r(10_000, 1)  #: collected frames between two checkpoints
+    keep: int = _r(2, 1)  #: checkpoints kept (the newest)
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "csv"  #: csv | wandb | tensorboard | none
+    project: str = "torchrl_sherpa"
+    exp_name: Optional[str] = None
+    log_interval: int = _r(1_000, 1)  #: frames between two scalar logs of the losses
+    #: seconds W&B may take to reach its server before the run logs offline instead
+    init_timeout: float = _r(20.0, 0, above=True)
+
+
+@dataclass
+class SherpaConfig:
+    """Every field of a run. ``method`` is set by the ``method`` config group."""
+
+    method: str = "sherpa"
+    seed: int = _r(0, 0)
+    device: str = "cpu"  #: cpu | cuda | cuda:<n> | auto (CUDA when present)
+    progress_bar: bool = True
+    resume: Optional[str] = None  #: auto (latest checkpoint of this run directory, if any) | <run dir>
+    force: bool = False  #: rerun even if the run directory already holds summary.json
+    #: SHERPA+PR: add the heuristic's phase rewards (eq. 9-11) to the training reward
+    phase_reward: bool = False
+    env: EnvConfig = field(default_factory=EnvConfig)
+    heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
+    relay: RelayConfig = field(default_factory=RelayConfig)
+    herpa: HerpaConfig = field(default_factory=HerpaConfig)
+    rlingua: RLinguaConfig = field(default_factory=RLinguaConfig)
+    her: HERConfig = field(default_factory=HERConfig)
+    td3: TD3Config = field(default_factory=TD3Config)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    replay_buffer: ReplayBufferConfig = field(default_factory=ReplayBufferConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+def register_configs() -> None:
+    """Stores :class:`SherpaConfig` as ``sherpa_sac_schema`` in Hydra's ConfigStore and registers
+    the run-directory resolvers (idempotent; done when this module is imported)."""
+    ConfigStore.instance().store(name="sherpa_sac_schema", node=SherpaConfig)
+    register_resolvers()
+
+
+register_configs()
+
+
+def make_config(overrides: Sequence[str] = ()) -> DictConfig:
+    """A run config without Hydra: :class:`SherpaConfig` with dotlist ``overrides`` applied.
+
+    Typed like the Hydra-composed one (a wrong type or unknown key raises, naming the field);
+    ``method=<name>`` must name a registered method. Hydra's own ``hydra.*`` keys are not part
+    of it.
+    """
+    cfg = OmegaConf.structured(SherpaConfig)
+    OmegaConf.set_struct(cfg, True)
+    if overrides:
+        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+    get_method(cfg.method)
+    return cfg
+
+
+def check_ranges(cfg: DictConfig, schema: type = None, prefix: str = "") -> None:
+    """Checks every field with a declared range (:func:`_r`); the error names the field, the
+    value and the allowed range.
+
+    Examples:
+        >>> check_ranges(make_config(["optim.gamma=1.5"]))
+        Traceback (most recent call last):
+        ...
+        ValueError: optim.gamma=1.5 is out of range: it must be in [0, 1].
+    """
+    for f in fields(schema or SherpaConfig):
+        value = cfg.get(f.name)
+        section = _section(f)
+        if section is not None:
+            check_ranges(value, section, f"{prefix}{f.name}.")
+            continue
+        rng = f.metadata.get("range")
+        if rng is None or value is None:
+            continue
+        lo, hi, above = rng
+        low_ok = lo is None or (value > lo if above else value >= lo)
+        if isinstance(value, bool) or not low_ok or (hi is not None and value > hi):
+            if hi is None:
+                allowed = f"> {lo}" if above else f">= {lo}"
+            else:
+                allowed = f"in {'(' if above else '['}{lo}, {hi}]"
+            raise ValueError(f"{prefix}{f.name}={value!r} is out of range: it must be {allowed}.")
+
+
+def _section(f) -> type | None:
+    """The dataclass of a section field (its ``default_factory``), else None."""
+    factory = f.default_factory
+    return factory if isinstance(factory, type) and is_dataclass(factory) else None
+
+
+def check_stop_at(stop_at) -> None:
+    """``eval.stop_at_success``: null or a success rate in [0, 1] (a bool is refused)."""
+    if stop_at is not None and (isinstance(stop_at, bool) or not 0.0 <= float(stop_at) <= 1.0):
+        raise ValueError(f"eval.stop_at_success={stop_at!r}: use a success rate in [0, 1] or null.")
+
+
+def check_device(device: str) -> None:
+    """``device``: ``cpu``, ``auto``, or a CUDA device this machine has."""
+    import torch
+
+    if device in ("cpu", "auto"):
+        return
+    try:
+        dev = torch.device(device)
+    except RuntimeError as err:
+        raise ValueError(f"device={device!r} is no device ({err}); use cpu, cuda, cuda:<n> or auto.") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device={device!r}: CUDA is not available here (torch {torch.__version__}, "
+                         "torch.cuda.is_available() is False); use device=cpu or device=auto.")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise ValueError(f"device={device!r}: this machine has {torch.cuda.device_count()} CUDA device(s).")
+    if dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"device={device!r}: use cpu, cuda, cuda:<n> or auto.")
+
+
+def resolve_device(device: str):
+    """``auto`` → ``cuda`` when CUDA is available, else ``cpu``; any other value as given."""
+    import torch
+
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Refuses a bad config before anything is built, with a message that names the field.
+
+    Types and keys are the schema's job; this checks values: the task, the method and its own
+    checks (:attr:`~torchrl_sherpa.training.methods.Method.validate`), choices, ranges and
+    divisibility.
+    """
+    spec = task_spec(cfg.env.task)  # ValueError naming known tasks
+    method = get_method(cfg.method)  # ValueError naming known methods
+    check_ranges(cfg)
+    check_device(cfg.device)
+    if any(int(h) < 1 for h in cfg.network.hidden):
+        raise ValueError(f"network.hidden={list(cfg.network.hidden)}: every layer needs >= 1 unit.")
+    if cfg.replay_buffer.batch_size > cfg.replay_buffer.size:
+        raise ValueError(f"replay_buffer.batch_size={cfg.replay_buffer.batch_size} is larger than "
+                         f"replay_buffer.size={cfg.replay_buffer.size}: it could only sample with replacement.")
+    if not cfg.heuristic.get("source"):
+        make_heuristic(cfg.env.task, cfg.heuristic.variant)  # ValueError naming tasks / variants
+    for name, value, allowed in (
+        ("optim.target_update", cfg.optim.target_update, ("auto", "hard", "soft")),
+        ("optim.on_nonfinite", cfg.optim.on_nonfinite, ("raise", "skip")),
+    ):
+        if value not in allowed:
+            raise ValueError(f"{name}={value!r}: use one of {', '.join(allowed)}.")
+    if cfg.optim.fused != "auto" and not isinstance(cfg.optim.fused, bool):
+        raise ValueError(f"optim.fused={cfg.optim.fused!r}: use auto, true or false.")
+    n = cfg.relay.num_segments
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1 or n > spec.max_episode_steps:
+        raise ValueError(
+            f"relay.num_segments={n!r} is impossible for {cfg.env.task}: it must be an integer in "
+            f"[1, {spec.max_episode_steps}] (episodes have {spec.max_episode_steps} steps)."
+        )
+    if cfg.collector.frames_per_batch % cfg.env.num_envs:
+        raise ValueError(
+            f"collector.frames_per_batch={cfg.collector.frames_per_batch} must be a positive multiple of "
+            f"env.num_envs={cfg.env.num_envs}."
+        )
+    if cfg.collector.total_frames < cfg.collector.frames_per_batch:
+        raise ValueError("collector.total_frames must be >= collector.frames_per_batch.")
+    check_stop_at(cfg.eval.get("stop_at_success"))
+    if method.learns:
+        method.check(cfg)
+

@@ -1,0 +1,335 @@
+"""Trainer hooks: the NaN-guarding optimisation stepper, evaluation, eval videos, the injection
+schedule and periodic checkpoints. Each registers itself on a :class:`~torchrl.trainers.Trainer`
+and, where it has state, is registered as a Trainer module so its state travels with the run's
+checkpoint (:class:`~torchrl_sherpa.training.rundir.RunState`).
+"""
+
+from __future__ import annotations
+
+import atexit
+import collections
+import logging
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType
+from torchrl.trainers import DefaultOptimizationStepper, Trainer
+
+from torchrl_sherpa.envs import task_spec
+from torchrl_sherpa.training.config import check_stop_at
+from torchrl_sherpa.training.evaluation import evaluate
+from torchrl_sherpa.video import caption, make_render_env, render_episode, resize, write_video
+
+__all__ = [
+    "CheckpointHook", "EvalHook", "GuardedOptimizationStepper", "HeuristicCheck", "NonFiniteLossError", "ScheduleStep",
+    "VideoHook",
+]
+
+log = logging.getLogger(__name__)
+
+
+class NonFiniteLossError(FloatingPointError):
+    """A loss term or a parameter became NaN/inf."""
+
+
+class GuardedOptimizationStepper(DefaultOptimizationStepper):
+    """:class:`~torchrl.trainers.DefaultOptimizationStepper` that refuses non-finite losses.
+
+    Before the backward pass each loss term is checked; a NaN/inf raises
+    :class:`NonFiniteLossError` naming the term and the update count (``on_nonfinite="raise"``),
+    or the batch is skipped and counted in :attr:`skipped` (``on_nonfinite="skip"``).
+    ``delayed_terms`` (``{"loss_actor": 2}`` for TD3) keeps a term out of the gradient except
+    on every k-th update; it is still computed and logged.
+
+    Examples:
+        >>> stepper = GuardedOptimizationStepper("skip", {"loss_actor": 2})
+        >>> stepper.state_dict()
+        {'skipped': 0, 'updates': 0}
+    """
+
+    def __init__(self, on_nonfinite: str = "raise", delayed_terms: dict[str, int] | None = None,
+                 max_skipped: float = 0.5, window: int = 100) -> None:
+        super().__init__()
+        if on_nonfinite not in ("raise", "skip"):
+            raise ValueError(f"on_nonfinite must be 'raise' or 'skip', got {on_nonfinite!r}.")
+        if not 0.0 <= float(max_skipped) <= 1.0 or int(window) < 1:
+            raise ValueError(f"max_skipped={max_skipped} must be in [0, 1] and window={window} >= 1.")
+        self.on_nonfinite = on_nonfinite
+        self.max_skipped, self.window = float(max_skipped), int(window)
+        self._recent: collections.deque[bool] = collections.deque(maxlen=self.window)
+        self.delayed_terms = {k: int(v) for k, v in (delayed_terms or {}).items()}
+        if any(v < 1 for v in self.delayed_terms.values()):
+            raise ValueError(f"update periods must be >= 1, got {self.delayed_terms}.")
+        self.skipped = 0
+        self.updates = 0
+
+    def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
+        losses = trainer.compute_loss(sub_batch)
+        # a delayed term (TD3's actor) enters the gradient on every k-th update only
+        terms = {
+            k: v
+            for k, v in losses.items()
+            if k.startswith("loss") and self.updates % self.delayed_terms.get(k, 1) == 0
+        }
+        total = sum(terms.values())
+        finite = bool(torch.isfinite(total))
+        self._recent.append(not finite)
+        if not finite:
+            bad = [k for k, v in terms.items() if not bool(torch.isfinite(v).all())]
+            if self.on_nonfinite == "skip":
+                self.skipped += 1
+                trainer.optimizer.zero_grad(set_to_none=True)
+                n_bad = sum(self._recent)
+                if len(self._recent) == self.window and n_bad > self.max_skipped * self.window:
+                    raise NonFiniteLossError(
+                        f"{n_bad} of the last {self.window} updates had a non-finite loss ({', '.join(bad)} "
+                        f"at frame {trainer.collected_frames}) and were skipped: more than "
+                        f"optim.max_skipped={self.max_skipped:g} of them, so training has stopped "
+                        "(the data itself is likely bad: check the heuristic and the env)."
+                    )
+                return losses.detach()
+            raise NonFiniteLossError(
+                f"Non-finite loss in {', '.join(bad)} at update {self.updates} "
+                f"(frame {trainer.collected_frames}). Set optim.on_nonfinite=skip to skip such batches instead."
+            )
+        total.backward()
+        trainer.optimizer.step()
+        trainer.optimizer.zero_grad(set_to_none=True)
+        self.updates += 1
+        return losses.detach()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"skipped": self.skipped, "updates": self.updates}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.skipped = int(state_dict.get("skipped", 0))
+        self.updates = int(state_dict.get("updates", 0))
+
+
+class EvalHook:
+    """Evaluates the actor alone, deterministically, every ``every_frames`` collected frames.
+
+    Registered at ``post_steps_log``. Keeps the curve ``[(frames, success), ...]``, logs
+    ``eval/success`` at the exact frame count, and shows the latest value on the Trainer's bar.
+    With ``stop_at`` set, the first evaluation whose success is ``>= stop_at`` asks the Trainer to
+    stop (``Trainer.request_stop``) and records its frame count in ``stopped_at``. Plays through
+    :func:`~torchrl_sherpa.training.evaluation.evaluate`.
+
+    Examples:
+        >>> hook = EvalHook(env=None, actor=None, every_frames=500, episodes=20, max_steps=50, stop_at=0.9)
+        >>> hook.state_dict()
+        {'curve': [], 'next_eval': 0, 'stopped_at': None}
+    """
+
+    def __init__(
+        self,
+        env: EnvBase,
+        actor,
+        every_frames: int,
+        episodes: int,
+        max_steps: int,
+        logger=None,
+        stop_at: float | None = None,
+    ) -> None:
+        if every_frames < 1 or episodes < 1:
+            raise ValueError("eval.every_frames and eval.episodes must be >= 1.")
+        check_stop_at(stop_at)
+        self.env = env
+        self.actor = actor
+        self.every_frames = int(every_frames)
+        self.episodes = int(episodes)
+        self.max_steps = int(max_steps)
+        self.logger = logger
+        self.curve: list[tuple[int, float]] = []
+        self.next_eval = 0
+        self.trainer: Trainer | None = None
+        self.seconds = 0.0
+        self.callbacks: list[Callable[[int, float], None]] = []  # after each evaluation (VideoHook)
+        self.stop_at = None if stop_at is None else float(stop_at)
+        self.stopped_at: int | None = None  # frames of the evaluation that reached stop_at
+
+    def evaluate(self, frames: int) -> float:
+        t0 = time.perf_counter()
+        success = evaluate(self.env, self.actor, self.episodes, self.max_steps, ExplorationType.DETERMINISTIC).success
+        self.seconds += time.perf_counter() - t0
+        self.curve.append((int(frames), success))
+        if self.logger is not None:
+            self.logger.log_scalar("eval/success", success, step=int(frames))
+        trainer = self.trainer
+        if trainer is not None and getattr(trainer, "progress_bar", False):
+            # the Trainer has no public setter for its bar text; this is the entry _log fills
+            trainer._pbar_str["eval_success"] = success
+        log.info("frames %d: eval success %.3f", frames, success)
+        for callback in self.callbacks:
+            callback(int(frames), success)
+        if self.stop_at is not None and self.stopped_at is None and success >= self.stop_at:
+            self.stopped_at = int(frames)
+            if trainer is not None:
+                trainer.request_stop(f"eval success {success:.3f} >= eval.stop_at_success={self.stop_at}")
+        return success
+
+    def __call__(self, batch: TensorDictBase | None) -> None:
+        frames = self.trainer.collected_frames
+        if frames >= self.next_eval or frames >= self.trainer.total_frames:
+            self.evaluate(frames)
+            self.next_eval = (frames // self.every_frames + 1) * self.every_frames
+        return None
+
+    def _initial(self) -> None:
+        if not self.curve:  # the untrained actor, at frame 0 (not again on resume)
+            self.evaluate(self.trainer.collected_frames)
+            self.next_eval = self.every_frames
+
+    def register(self, trainer: Trainer, name: str = "eval") -> None:
+        self.trainer = trainer
+        trainer.register_op("setup", self._initial)
+        trainer.register_op("post_steps_log", self)
+        trainer.register_module(name, self)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"curve": list(self.curve), "next_eval": self.next_eval, "stopped_at": self.stopped_at}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.curve = [tuple(x) for x in state["curve"]]
+        self.next_eval = int(state["next_eval"])
+        self.stopped_at = state.get("stopped_at")
+
+
+class HeuristicCheck:
+    """``batch_process`` hook: stops the run when the collection policy's heuristic acted with
+    a non-finite action during the batch (``policy.check_finite()``: one host sync per batch,
+    none per step). Registered before the replay buffer's hook, so a bad batch is not stored."""
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+
+    def __call__(self, batch: TensorDictBase) -> None:
+        self.policy.check_finite()
+        return None
+
+
+class ScheduleStep:
+    """``batch_process`` hook: advances a step-wise injection schedule by the batch's frames.
+
+    Examples:
+        >>> class P:
+        ...     frames = 0
+        ...     def step(self, n): self.frames += n
+        >>> from tensordict import TensorDict
+        >>> p = P(); ScheduleStep(p)(TensorDict({}, [10])); p.frames
+        10
+    """
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+
+    def __call__(self, batch: TensorDictBase) -> None:
+        mask = batch.get(("collector", "mask"), None)
+        self.policy.step(int(mask.sum()) if mask is not None else batch.numel())
+        return None
+
+
+class VideoHook:
+    """Renders one deterministic eval episode every ``every`` evaluations; GIF to disk, W&B when enabled.
+
+    Wiring: ``hook.attach(eval_hook)`` appends it to ``eval_hook.callbacks``, which
+    :class:`EvalHook` calls as ``callback(frames, success)`` after each evaluation (the first is
+    the untrained actor at frame 0, which is evaluation 0).
+
+    Args:
+        task: the run's task (its own render env is built lazily, seed ``seed``).
+        actor: the learned actor (the one the EvalHook evaluates).
+        every: a video at evaluations 0, every, 2·every, …
+        out_dir: where ``eval_<frames>.gif`` go.
+        logger: a torchrl logger; a W&B one also gets ``eval/video`` at the eval frame.
+
+    Examples:
+        >>> hook = VideoHook("FetchReach-v4", actor=None, every=4, out_dir="/tmp/v")
+        >>> hook.due(0), hook.due(1), hook.due(4)
+        (True, False, True)
+    """
+
+    def __init__(self, task: str, actor, every: int, out_dir, logger=None, seed: int = 30_000,
+                 fps: int = 25, width: int = 240) -> None:
+        if every < 1:
+            raise ValueError("eval.video_every must be >= 1 (0 turns the hook off: do not build it).")
+        self.task, self.actor, self.every = task, actor, int(every)
+        self.out_dir, self.logger, self.seed, self.fps, self.width = Path(out_dir), logger, seed, fps, width
+        self.eval_hook: EvalHook | None = None
+        self.env = None
+        self.written: list[Path] = []
+
+    def due(self, index: int) -> bool:
+        return index % self.every == 0
+
+    def attach(self, eval_hook: EvalHook) -> "VideoHook":
+        self.eval_hook = eval_hook
+        eval_hook.callbacks.append(self)
+        return self
+
+    def __call__(self, frames: int, success: float) -> None:
+        # the evaluation's index is its place in the eval curve (so it survives a resume)
+        index = len(self.eval_hook.curve) - 1 if self.eval_hook is not None else len(self.written) * self.every
+        if not self.due(index):
+            return
+        if self.env is None:
+            self.env = make_render_env(self.task, self.seed)
+            atexit.register(self.close)  # before interpreter teardown, while the GL display lives
+        clip, ok = render_episode(self.env, self.actor, task_spec(self.task).max_episode_steps, seed=self.seed)
+        clip = caption(resize(clip, self.width), f"{frames} frames {'success' if ok else 'fail'}")
+        path = write_video(clip, self.out_dir / f"eval_{int(frames):09d}.gif", self.fps)
+        self.written.append(path)
+        exp = getattr(self.logger, "experiment", None)
+        if exp is not None and type(self.logger).__name__ == "WandbLogger":
+            import wandb
+
+            payload = {"eval/video": wandb.Video(str(path), format="gif")}
+            if hasattr(self.logger, "_log_payload"):  # keeps torchrl's step axis
+                self.logger._log_payload(payload, step=int(frames))
+            else:
+                exp.log(payload)
+
+    def close(self) -> None:
+        if self.env is not None:
+            self.env.close()
+            self.env = None
+
+
+class CheckpointHook:
+    """Saves the run's :class:`~torchrl_sherpa.training.rundir.RunState` every ``every_frames``
+    collected frames into ``<run>/checkpoints`` (the last ``keep`` are kept).
+
+    Registered at ``post_steps_log`` after the :class:`EvalHook`, so a checkpoint written at a
+    frame holds that frame's evaluation and a resumed run evaluates on the same frames as an
+    uninterrupted one. ``run`` is a :class:`~torchrl_sherpa.training.SherpaRun` (its ``state``,
+    ``rundir`` and ``trainer``).
+
+    Examples:
+        >>> hook = CheckpointHook(run, every_frames=10_000, keep=2)  # doctest: +SKIP
+        >>> run.trainer.register_op("post_steps_log", hook)  # doctest: +SKIP
+    """
+
+    def __init__(self, run, every_frames: int, keep: int) -> None:
+        self.run = run
+        self.every_frames = int(every_frames)
+        self.keep = int(keep)
+        frames = run.trainer.collected_frames
+        self.next_save = (frames // self.every_frames + 1) * self.every_frames if self.every_frames > 0 else 0
+        self.seconds = 0.0
+        self.last: Path | None = None
+
+    def save(self) -> Path:
+        t0 = time.perf_counter()
+        self.last = self.run.state.save(self.run.rundir.checkpoints_dir, self.run.trainer.collected_frames, self.keep)
+        self.seconds += time.perf_counter() - t0
+        return self.last
+
+    def __call__(self, batch: TensorDictBase | None = None) -> None:
+        if self.every_frames > 0 and self.run.trainer.collected_frames >= self.next_save:
+            self.save()
+            frames = self.run.trainer.collected_frames
+            self.next_save = (frames // self.every_frames + 1) * self.every_frames

@@ -1,0 +1,117 @@
+"""Run labels and heuristic ids: the one grammar that run directories, sweeps and reports share.
+
+A run's **label** is its method, then ``+pr`` with phase rewards, then ``-seg<n>`` for a relay
+with other than two segments (methods that have segments only). Its **heuristic id** is the
+heuristic variant (``superior``, ``inferior``) or, for user code (``heuristic.source=``),
+``user-<ClassName>-<8 hex digits of the source's hash>``. The run directory is
+``runs/<task>/<label>/<heuristic id>/seed<seed>``.
+
+Examples:
+    >>> run_label("sherpa", True, 2), run_label("sherpa", False, 5), run_label("sac_her", True)
+    ('sherpa+pr', 'sherpa-seg5', 'sac_her+pr')
+    >>> parse_method_label("sherpa+pr-seg5")
+    {'method': 'sherpa', 'phase_reward': True, 'num_segments': 5}
+    >>> split_segments("sherpa+pr-seg3"), split_segments("herpa")
+    (('sherpa+pr', 3), ('herpa', 2))
+    >>> heuristic_id("inferior"), heuristic_id("superior", "torchrl_sherpa.heuristics:ReachHeuristic")
+    ('inferior', 'user-ReachHeuristic-7ae94a52')
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from pathlib import Path
+from typing import Sequence
+
+from omegaconf import OmegaConf
+
+from torchrl_sherpa.training.methods import METHODS, method_names
+
+__all__ = [
+    "DEFAULT_SEGMENTS", "LabelError", "heuristic_id", "parse_method_label", "register_resolvers", "run_label",
+    "split_segments",
+]
+
+DEFAULT_SEGMENTS = 2
+_LABEL = re.compile(r"^(?P<method>[a-z][a-z0-9_]*)(?P<pr>\+pr)?(?:-seg(?P<n>[0-9]+))?$")
+_SEG = re.compile(r"^(?P<base>.+)-seg(?P<n>[0-9]+)$")
+
+
+class LabelError(ValueError):
+    """A method label that names no run; the message names the fix."""
+
+
+def run_label(method: str, phase_reward: bool = False, num_segments: int = DEFAULT_SEGMENTS) -> str:
+    """The name a run's method goes by in run directories and reports (see the module doc).
+
+    A method that takes no phase rewards (the heuristic: it does not learn) never gets ``+pr``;
+    only a method with segments (SHERPA) gets ``-seg<n>``.
+    """
+    spec = METHODS.get(str(method))
+    label = str(method)
+    if phase_reward and (spec is None or spec.phase_rewards):
+        label += "+pr"
+    if spec is not None and spec.segments and int(num_segments) != DEFAULT_SEGMENTS:
+        label += f"-seg{int(num_segments)}"
+    return label
+
+
+def parse_method_label(label: str, known: Sequence[str] | None = None) -> dict:
+    """Splits a method label into ``method``, ``phase_reward`` and ``num_segments``.
+
+    The label must be exactly what :func:`run_label` names that run (so ``sherpa-seg2`` is
+    written ``sherpa``), so that run directories and reports show the label asked for.
+
+    Raises:
+        LabelError: unknown method, or a label that is not the canonical name of its run.
+    """
+    known = tuple(known) if known is not None else method_names()
+    m = _LABEL.match(str(label))
+    if m is None or m["method"] not in known:
+        raise LabelError(
+            f"Unknown method label {label!r}. A label is a method ({', '.join(known)}), then "
+            "'+pr' for phase rewards, then '-seg<n>' for a SHERPA relay with n segments, "
+            "e.g. sherpa, sherpa+pr, sherpa-seg5, sherpa+pr-seg3."
+        )
+    parsed = {"method": m["method"], "phase_reward": bool(m["pr"]),
+              "num_segments": int(m["n"]) if m["n"] else DEFAULT_SEGMENTS}
+    canonical = run_label(parsed["method"], parsed["phase_reward"], parsed["num_segments"])
+    if canonical != label:
+        raise LabelError(
+            f"Method label {label!r} names the run {canonical!r} (segments exist only for sherpa, "
+            f"the default is {DEFAULT_SEGMENTS}, the heuristic takes no phase rewards): write {canonical!r}."
+        )
+    return parsed
+
+
+def split_segments(label: str) -> tuple[str, int]:
+    """``(label without -seg<n>, n)``; ``n`` is the default 2 when the label has none."""
+    m = _SEG.match(str(label))
+    return (m["base"], int(m["n"])) if m else (str(label), DEFAULT_SEGMENTS)
+
+
+def heuristic_id(variant: str, source: str | None = None) -> str:
+    """The variant, or ``user-<ClassName>-<hash>`` for a user heuristic (see the module doc).
+
+    The hash is of the source with its file path made absolute, so the same file named from
+    two working directories is one heuristic, and two files with the same class are two.
+    """
+    if not source or str(source).lower() in ("none", "null"):
+        return str(variant)
+    where, _, name = str(source).rpartition(":")
+    if where.endswith(".py"):
+        where = str(Path(where).expanduser().resolve())
+    digest = hashlib.sha1(f"{where}:{name}".encode()).hexdigest()[:8]
+    return f"user-{re.sub(r'[^A-Za-z0-9_]', '_', name) or 'heuristic'}-{digest}"
+
+
+def register_resolvers() -> None:
+    """Registers ``${run_label:method,phase_reward,num_segments}`` and
+    ``${heuristic_id:variant,source}`` with OmegaConf (idempotent), for ``hydra.run.dir``."""
+    if not OmegaConf.has_resolver("run_label"):
+        OmegaConf.register_new_resolver(
+            "run_label", lambda m, pr, n: run_label(m, str(pr).lower() == "true", int(n))
+        )
+    if not OmegaConf.has_resolver("heuristic_id"):
+        OmegaConf.register_new_resolver("heuristic_id", lambda v, s=None: heuristic_id(v, s))

@@ -1,0 +1,125 @@
+"""Resuming a run: which checkpoint, and with which config.
+
+* :func:`resume_point` finds the checkpoint to continue: the newest that loads (a truncated or
+  garbage newest one is passed over with a warning naming the bad file), or the one named by
+  ``resume=<run>/checkpoints/ckpt_<frames>``.
+* :func:`resume_config` rebuilds the run's config from the checkpoint and applies only what the
+  user gave on the command line: a key of
+  :data:`~torchrl_sherpa.training.rundir.RESUME_SAFE_KEYS` is applied (and recorded by
+  :meth:`~torchrl_sherpa.training.RunDir.write_config`); any other key whose value differs is
+  refused, listing each with its old and new value. ``resume=<run dir>`` alone continues the run
+  exactly as it was configured.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any, Sequence
+
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_sherpa.checkpoint import CheckpointError, verify_checkpoint
+from torchrl_sherpa.training.rundir import ResumeRefused, RunDir, refuse_unsafe
+
+__all__ = ["ResumeRefused", "override_keys", "resume_config", "resume_point", "resume_target"]
+
+log = logging.getLogger(__name__)
+
+
+def resume_target(resume: str | None, run_dir: str | Path) -> tuple[RunDir, Path | None]:
+    """``(run directory, explicit checkpoint or None)`` for a ``resume=`` value.
+
+    ``None``/``"auto"``: ``run_dir`` itself; a run directory: that one; a ``ckpt_*`` directory
+    (``<run>/checkpoints/ckpt_<frames>``): its run and that checkpoint.
+    """
+    if not resume or resume == "auto":
+        return RunDir(run_dir), None
+    path = Path(resume)
+    if path.name.startswith("ckpt_") and path.parent.name == "checkpoints":
+        return RunDir(path.parent.parent), path
+    return RunDir(path), None
+
+
+def resume_point(rundir: RunDir, resume: str | None, explicit: Path | None = None) -> tuple[Path | None, dict | None]:
+    """``(checkpoint, its state)`` to continue from, or ``(None, None)`` for a fresh start.
+
+    Tries the checkpoints newest first and takes the first whose files all load
+    (:func:`~torchrl_sherpa.checkpoint.verify_checkpoint`); each one passed over is named in a
+    warning. ``explicit`` must load. ``resume=auto`` with nothing to resume starts afresh;
+    ``resume=<dir>`` with nothing loadable is an error.
+    """
+    if not resume:
+        return None, None
+    if explicit is not None:
+        return explicit, verify_checkpoint(explicit)
+    ckpts = rundir.checkpoints()
+    errors = []
+    for ckpt in reversed(ckpts):
+        try:
+            state = verify_checkpoint(ckpt)
+        except CheckpointError as err:
+            log.warning("passing over checkpoint %s: %s", ckpt, err)
+            errors.append(f"{ckpt.name}: {err}")
+            continue
+        if errors:
+            log.warning("resuming from the older checkpoint %s", ckpt)
+        return ckpt, state
+    if resume == "auto" and not ckpts:
+        return None, None  # nothing to resume: a fresh start
+    detail = f" None of them loads: {'; '.join(errors)}" if errors else ""
+    raise CheckpointError(f"resume={resume}: no usable checkpoint under {rundir.checkpoints_dir}.{detail}")
+
+
+def override_keys(overrides: Sequence[str]) -> dict[str, Any]:
+    """``{dotted key: value}`` of Hydra command-line overrides (``hydra.*`` and ``resume`` left
+    out; a config-group override such as ``method=herpa`` gives its key, ``method``).
+
+    Examples:
+        >>> override_keys(["collector.total_frames=2000", "+x.y=[1,2]", "hydra.run.dir=/r", "resume=/r"])
+        {'collector.total_frames': 2000, 'x.y': [1, 2]}
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    out = {}
+    for ov in OverridesParser.create().parse_overrides(list(overrides)):
+        key = ov.key_or_group.split("@")[0]
+        if key.startswith("hydra") or key == "resume" or ov.is_delete():
+            continue
+        out[key] = ov.value()
+    return out
+
+
+def resume_config(stored: dict | DictConfig, cfg: DictConfig, overrides: Sequence[str] | None) -> DictConfig:
+    """The config to resume with: the checkpoint's ``stored`` config, plus the safe keys the user
+    gave (``overrides``; ``None``: compare every key of ``cfg``, as a library call gives no list).
+
+    Raises:
+        ResumeRefused: an override (or, without a list, any key of ``cfg``) outside
+            :data:`~torchrl_sherpa.training.rundir.RESUME_SAFE_KEYS` differs from the stored value.
+
+    Examples:
+        >>> stored = {"seed": 0, "collector": {"total_frames": 100}, "resume": None}
+        >>> new = OmegaConf.create({"seed": 0, "collector": {"total_frames": 50}, "resume": "r"})
+        >>> cfg = resume_config(stored, new, ["collector.total_frames=200", "resume=r"])
+        >>> cfg.collector.total_frames, cfg.resume
+        (200, 'r')
+    """
+    from torchrl_sherpa.training.rundir import config_changes
+
+    base = OmegaConf.create(OmegaConf.to_container(stored) if isinstance(stored, DictConfig) else stored)
+    keys = None if overrides is None else override_keys(overrides)
+    missing = object()
+    if keys is None or any(OmegaConf.select(cfg, k, default=missing) is missing for k in keys):
+        # no list, or a config-group override (``+method_label=...``) whose keys are not its
+        # name: compare every key
+        given = {k: new for k, (_, new) in config_changes(base, cfg).items()}
+    else:
+        given = {k: OmegaConf.select(cfg, k) for k in keys}
+    given["resume"] = cfg.get("resume")
+    changes = {k: (OmegaConf.select(base, k, default=None), new) for k, new in given.items()}
+    changes = {k: (old, new) for k, (old, new) in changes.items() if old != new}
+    refuse_unsafe(changes, "This run was configured otherwise")
+    for key, (_, new) in changes.items():
+        OmegaConf.update(base, key, new, force_add=True)
+    return base
