@@ -199,3 +199,16 @@ def test_old_import_paths_still_work_or_name_their_replacement():
     for name, new in (("record_run", "torchrl_sherpa.training.record_run"), ("VideoHook", "torchrl_sherpa.training.VideoHook")):
         with pytest.raises(ImportError, match=new.replace(".", r"\.")):
             getattr(video, name)
+
+
+@pytest.mark.parametrize("module,name,new", [
+    ("torchrl_sherpa.training.trainer", "METHODS", "method_names"),
+    ("torchrl_sherpa.training.trainer", "make_task_heuristic", "task_heuristic"),
+    ("torchrl_sherpa.training.methods", "uses_td3", "agent_kind"),
+    ("torchrl_sherpa.training.methods", "LEARNING_METHODS", "m.learns"),
+])
+def test_removed_names_say_what_replaces_them(module, name, new):
+    import importlib
+
+    with pytest.raises(ImportError, match=new):
+        getattr(importlib.import_module(module), name)

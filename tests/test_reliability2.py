@@ -301,3 +301,21 @@ def test_a_failed_checkpoint_write_says_so_and_keeps_the_older_ones(tmp_path, mo
     with pytest.raises(CheckpointError, match=r"Could not write the checkpoint at frame 200 .* MiB free"):
         checkpoint.save_checkpoint(tmp_path, 200, {"x": 2})
     assert list_checkpoints(tmp_path) == [older] and not list(tmp_path.glob("*.tmp"))
+
+
+def test_ctrl_c_during_setup_is_one_line_not_a_traceback(tmp_path):
+    marker = tmp_path / "loading"
+    slow = tmp_path / "slow_heuristic.py"  # importing it takes long: a Ctrl-C lands in the run's setup
+    slow.write_text(f"import pathlib, time\npathlib.Path({str(marker)!r}).write_text('')\ntime.sleep(60)\n"
+                    "from torchrl_sherpa.heuristics.strategies import ReachHeuristic as Slow\n")
+    proc = subprocess.Popen([sys.executable, RECIPE, *TINY, f"heuristic.source={slow}:Slow",
+                             f"hydra.run.dir={tmp_path / 'run'}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ, WANDB_MODE="offline"), stdin=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not marker.exists():
+        assert proc.poll() is None and time.time() < deadline, proc.stderr.read()[-2000:]
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Interrupted before training started" in err, err[-2000:]
+    assert "Traceback" not in err

@@ -9,6 +9,8 @@ from __future__ import annotations
 import atexit
 import collections
 import logging
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -25,7 +27,7 @@ from torchrl_sherpa.training.evaluation import evaluate
 from torchrl_sherpa.video import caption, make_render_env, render_episode, resize, write_video
 
 __all__ = [
-    "CheckpointHook", "EvalHook", "GuardedOptimizationStepper", "HeuristicCheck", "NonFiniteLossError", "ScheduleStep",
+    "CheckpointHook", "EvalHook", "GracefulStop", "GuardedOptimizationStepper", "HeuristicCheck", "NonFiniteLossError", "ScheduleStep",
     "VideoHook",
 ]
 
@@ -197,6 +199,43 @@ class EvalHook:
         self.curve = [tuple(x) for x in state["curve"]]
         self.next_eval = int(state["next_eval"])
         self.stopped_at = state.get("stopped_at")
+
+
+class GracefulStop:
+    """SIGINT/SIGTERM while training: the first asks the Trainer to stop after the current
+    batch (a checkpoint is then written); any later one, until the checkpoint is on disk, only
+    says so, so a second Ctrl-C cannot break the write. Handlers are restored on exit.
+
+    Examples:
+        >>> with GracefulStop(trainer) as stop:  # doctest: +SKIP
+        ...     trainer.train()
+        ...     save_checkpoint()
+        >>> stop.signum  # None, or the first signal received  # doctest: +SKIP
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, trainer: Trainer) -> None:
+        self.trainer, self.signum, self._old = trainer, None, {}
+
+    def __call__(self, signum, frame) -> None:
+        name = signal.Signals(signum).name
+        if self.signum is None:
+            self.signum = signum
+            self.trainer.request_stop(f"received {name}")
+            log.warning("%s: finishing the current batch, then writing a checkpoint", name)
+        else:
+            log.warning("%s again: the checkpoint is being written, wait a moment (kill -9 would lose "
+                        "everything since the last checkpoint)", name)
+
+    def __enter__(self) -> "GracefulStop":
+        if threading.current_thread() is threading.main_thread():
+            self._old = {s: signal.signal(s, self) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._old.items():
+            signal.signal(s, handler)
 
 
 class HeuristicCheck:

@@ -377,3 +377,20 @@ def build_method(ctx: BuildContext) -> MethodParts:
         delayed_terms=delayed,
         norm_frames=norm_frames,
     )
+
+
+#: names this module had before the registry, and what replaces each
+_REPLACED = {
+    "LEARNING_METHODS": "[m.name for m in METHODS.values() if m.learns]",
+    "SOURCE_SPLIT_METHODS": "get_method(name).replay is split_replay",
+    "uses_td3": "get_method(cfg.method).agent_kind(cfg) == 'td3'",
+    "default_target_update": "get_method(name).target_update",
+    "validate_method_config": "torchrl_sherpa.training.validate_config (it runs the method's own checks)",
+}
+
+
+def __getattr__(name: str):
+    if name in _REPLACED:
+        raise ImportError(f"torchrl_sherpa.training.methods.{name} was replaced by the method registry: use "
+                          f"{_REPLACED[name]}.")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -15,7 +15,6 @@ import os
 import random
 import shutil
 import signal
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +45,7 @@ from torchrl_sherpa.training.hooks import (
     CheckpointHook,
     EvalHook,
     GuardedOptimizationStepper,
+    GracefulStop,
     HeuristicCheck,
     NonFiniteLossError,
     ScheduleStep,
@@ -228,36 +228,6 @@ def _finished(rundir: RunDir) -> RunSummary | None:
                          "or remove the file.") from None
 
 
-class _GracefulStop:
-    """SIGINT/SIGTERM while training: the first asks the Trainer to stop after the current
-    batch (a checkpoint is then written); any later one, until the checkpoint is on disk, only
-    says so, so a second Ctrl-C cannot break the write. Handlers are restored on exit."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self, trainer: Trainer) -> None:
-        self.trainer, self.signum, self._old = trainer, None, {}
-
-    def __call__(self, signum, frame) -> None:
-        name = signal.Signals(signum).name
-        if self.signum is None:
-            self.signum = signum
-            self.trainer.request_stop(f"received {name}")
-            log.warning("%s: finishing the current batch, then writing a checkpoint", name)
-        else:
-            log.warning("%s again: the checkpoint is being written, wait a moment (kill -9 would lose "
-                        "everything since the last checkpoint)", name)
-
-    def __enter__(self) -> "_GracefulStop":
-        if threading.current_thread() is threading.main_thread():
-            self._old = {s: signal.signal(s, self) for s in self.SIGNALS}
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for s, handler in self._old.items():
-            signal.signal(s, handler)
-
-
 def _identity(cfg: DictConfig) -> dict[str, Any]:
     """The summary fields that name the run (task, method, label, heuristic, segments, seed)."""
     return {
@@ -359,14 +329,14 @@ def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) ->
     if cfg.eval.heuristic_baseline:
         heuristic_success = evaluate(run.eval_env, run.heuristic, cfg.eval.episodes,
                                      task_spec(cfg.env.task).max_episode_steps, ExplorationType.RANDOM).success
-    with _GracefulStop(run.trainer) as stop:
+    with GracefulStop(run.trainer) as stop:
         if run.trainer.collected_frames < cfg.collector.total_frames and run.eval_hook.stopped_at is None:
             try:
                 run.trainer.train()
             except NonFiniteLossError as err:
                 last = rundir.latest_checkpoint()
                 raise NonFiniteLossError(f"{err} {'The latest checkpoint, ' + str(last) + ', is kept.' if last else 'No checkpoint has been written yet.'}") from None
-        ckpt.save()  # a signal during the write is only acknowledged (see _GracefulStop)
+        ckpt.save()  # a signal during the write is only acknowledged (see GracefulStop)
     if stop.signum is not None and run.eval_hook.stopped_at is None:
         raise TrainingInterrupted(
             f"Training stopped (received {signal.Signals(stop.signum).name}) at frame {run.trainer.collected_frames}; "
@@ -392,3 +362,17 @@ def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) ->
         if callable(finish) and cfg.logger.backend == "wandb":
             finish()
     return summary
+
+
+#: names this module had before the split, and where each is now
+_MOVED = {
+    "METHODS": "torchrl_sherpa.training.method_names() (or the registry torchrl_sherpa.training.METHODS)",
+    "make_task_heuristic": "torchrl_sherpa.training.task_heuristic",
+    "register_resolvers": "torchrl_sherpa.training.register_resolvers",
+}
+
+
+def __getattr__(name: str):
+    if name in _MOVED:
+        raise ImportError(f"torchrl_sherpa.training.trainer.{name} moved: use {_MOVED[name]}.")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
