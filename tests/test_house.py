@@ -212,3 +212,53 @@ def test_removed_names_say_what_replaces_them(module, name, new):
 
     with pytest.raises(ImportError, match=new):
         getattr(importlib.import_module(module), name)
+
+
+def test_training_metrics_are_logged(tmp_path):
+    summary = train(make_config([*TINY, "logger.log_interval=50"]), tmp_path)
+    scalars = tmp_path / "sherpa_FetchReach-v4_superior_s0" / "scalars"  # exp_name: label, task, heuristic, seed
+    got = {str(p.relative_to(scalars).with_suffix("")): [line.split(",") for line in p.read_text().split("\n") if line]
+           for p in scalars.rglob("*.csv")}  # the CSV logger files "a/b" as scalars/a/b.csv
+    for name in ("train/heuristic_share", "train/episode_return", "train/success", "train/buffer_d_h",
+                 "train/buffer_d_rl", "train/updates", "time/env_steps_per_s", "time/updates_per_s",
+                 "eval/heuristic_success", "eval/success"):
+        assert name in got, (name, sorted(got))
+    flat = {k.replace("/", "_"): v for k, v in got.items()}
+    share = [float(v) for _, v in flat["train_heuristic_share"]]
+    assert all(0.0 < s < 1.0 for s in share)  # the relay hands steps to both
+    updates = [float(v) for _, v in flat["train_updates"]]
+    assert updates[0] == 0.0 and updates[-1] <= summary["updates"]  # warm-up batches ran no update
+    assert {float(v) for _, v in flat["eval_heuristic_success"]} == {summary["heuristic_success"] / 100}
+    returns = [float(v) for _, v in flat["train_episode_return"]]
+    assert all(-50.0 <= r <= 0.0 for r in returns)  # FetchReach: -1 per step not at the goal, 50 steps
+
+
+def test_wandb_runs_are_grouped_tagged_and_named_per_label_heuristic_and_seed(tmp_path):
+    names = set()
+    for overrides in ([], ["relay.num_segments=5"], ["heuristic.variant=inferior"], ["seed=1"]):
+        run = build_run(make_config([*TINY, "logger.backend=wandb", "logger.tags=[mine]", *overrides]),
+                        tmp_path / str(len(names)))
+        exp = run.logger.experiment
+        try:
+            names.add(exp.name)
+            label = "sherpa-seg5" if overrides == ["relay.num_segments=5"] else "sherpa"
+            assert exp.group == f"FetchReach-v4/{label}" and exp.job_type == "train"
+            assert set(exp.tags) >= {"mine", "FetchReach-v4", label}
+        finally:
+            exp.finish()
+    assert len(names) == 4
+
+
+@pytest.mark.parametrize("module", [
+    "torchrl_sherpa.training.config", "torchrl_sherpa.training.labels", "torchrl_sherpa.training.methods",
+    "torchrl_sherpa.training.hooks", "torchrl_sherpa.training.observers", "torchrl_sherpa.training.rundir",
+    "torchrl_sherpa.training.summary", "torchrl_sherpa.training.resume", "torchrl_sherpa.training.loggers",
+    "torchrl_sherpa.evaluation", "torchrl_sherpa.metrics", "torchrl_sherpa.checkpoint",
+    "torchrl_sherpa.heuristics.cards", "torchrl_sherpa.heuristics.generation",
+])
+def test_docstring_examples_of_the_new_modules(module):
+    import doctest
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.NORMALIZE_WHITESPACE | doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0, result

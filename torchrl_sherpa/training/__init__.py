@@ -30,8 +30,8 @@ from torchrl_sherpa.training.hooks import (
     GuardedOptimizationStepper,
     NonFiniteLossError,
     ScheduleStep,
-    VideoHook,
 )
+from torchrl_sherpa.training.observers import TrainMetrics, VideoHook
 from torchrl_sherpa.training.labels import heuristic_id, parse_method_label, register_resolvers, run_label
 from torchrl_sherpa.training.methods import (
     METHODS,
@@ -58,7 +58,7 @@ from torchrl_sherpa.training.trainer import (
 __all__ = [
     "METHODS", "BuildContext", "CheckpointHook", "EvalHook", "Evaluation", "GuardedOptimizationStepper",
     "Method", "MethodParts", "NonFiniteLossError", "RunDir", "RunState", "RunSummary", "ScheduleStep",
-    "SherpaConfig", "SherpaRun", "TrainingInterrupted", "VideoHook", "build_method", "build_run",
+    "SherpaConfig", "SherpaRun", "TrainMetrics", "TrainingInterrupted", "VideoHook", "build_method", "build_run",
     "episode_outcomes", "episode_successes", "evaluate", "evaluate_heuristic", "evaluate_outcomes",
     "evaluate_run", "evaluate_success", "get_method", "heuristic_id", "load_actor", "make_collector",
     "make_config", "make_logger", "make_optimizer", "make_qvalue", "make_sac_actor", "make_sac_loss",

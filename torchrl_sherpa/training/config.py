@@ -163,7 +163,11 @@ class CheckpointConfig:
 class LoggerConfig:
     backend: str = "csv"  #: csv | wandb | tensorboard | none
     project: str = "torchrl_sherpa"
+    #: the run's name; null: <label>_<task>_<heuristic>_s<seed> (unique per label, heuristic and seed)
     exp_name: Optional[str] = None
+    group: Optional[str] = None  #: W&B group; null: <task>/<label> (the seeds of one grid cell)
+    tags: List[str] = field(default_factory=list)  #: W&B tags (the task, label and heuristic are added)
+    job_type: str = "train"  #: W&B job type
     log_interval: int = _r(1_000, 1)  #: frames between two scalar logs of the losses
     #: seconds W&B may take to reach its server before the run logs offline instead
     init_timeout: float = _r(20.0, 0, above=True)

@@ -1,12 +1,12 @@
-"""Trainer hooks: the NaN-guarding optimisation stepper, evaluation, eval videos, the injection
-schedule and periodic checkpoints. Each registers itself on a :class:`~torchrl.trainers.Trainer`
+"""Trainer hooks: the NaN-guarding optimisation stepper, evaluation, signals, the heuristic NaN
+check, the injection schedule and periodic checkpoints (eval videos and training metrics:
+:mod:`~torchrl_sherpa.training.observers`). Each registers itself on a :class:`~torchrl.trainers.Trainer`
 and, where it has state, is registered as a Trainer module so its state travels with the run's
 checkpoint (:class:`~torchrl_sherpa.training.rundir.RunState`).
 """
 
 from __future__ import annotations
 
-import atexit
 import collections
 import logging
 import signal
@@ -21,14 +21,11 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from torchrl.trainers import DefaultOptimizationStepper, Trainer
 
-from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.training.config import check_stop_at
 from torchrl_sherpa.training.evaluation import evaluate
-from torchrl_sherpa.video import caption, make_render_env, render_episode, resize, write_video
 
 __all__ = [
     "CheckpointHook", "EvalHook", "GracefulStop", "GuardedOptimizationStepper", "HeuristicCheck", "NonFiniteLossError", "ScheduleStep",
-    "VideoHook",
 ]
 
 log = logging.getLogger(__name__)
@@ -272,72 +269,6 @@ class ScheduleStep:
         return None
 
 
-class VideoHook:
-    """Renders one deterministic eval episode every ``every`` evaluations; GIF to disk, W&B when enabled.
-
-    Wiring: ``hook.attach(eval_hook)`` appends it to ``eval_hook.callbacks``, which
-    :class:`EvalHook` calls as ``callback(frames, success)`` after each evaluation (the first is
-    the untrained actor at frame 0, which is evaluation 0).
-
-    Args:
-        task: the run's task (its own render env is built lazily, seed ``seed``).
-        actor: the learned actor (the one the EvalHook evaluates).
-        every: a video at evaluations 0, every, 2·every, …
-        out_dir: where ``eval_<frames>.gif`` go.
-        logger: a torchrl logger; a W&B one also gets ``eval/video`` at the eval frame.
-
-    Examples:
-        >>> hook = VideoHook("FetchReach-v4", actor=None, every=4, out_dir="/tmp/v")
-        >>> hook.due(0), hook.due(1), hook.due(4)
-        (True, False, True)
-    """
-
-    def __init__(self, task: str, actor, every: int, out_dir, logger=None, seed: int = 30_000,
-                 fps: int = 25, width: int = 240) -> None:
-        if every < 1:
-            raise ValueError("eval.video_every must be >= 1 (0 turns the hook off: do not build it).")
-        self.task, self.actor, self.every = task, actor, int(every)
-        self.out_dir, self.logger, self.seed, self.fps, self.width = Path(out_dir), logger, seed, fps, width
-        self.eval_hook: EvalHook | None = None
-        self.env = None
-        self.written: list[Path] = []
-
-    def due(self, index: int) -> bool:
-        return index % self.every == 0
-
-    def attach(self, eval_hook: EvalHook) -> "VideoHook":
-        self.eval_hook = eval_hook
-        eval_hook.callbacks.append(self)
-        return self
-
-    def __call__(self, frames: int, success: float) -> None:
-        # the evaluation's index is its place in the eval curve (so it survives a resume)
-        index = len(self.eval_hook.curve) - 1 if self.eval_hook is not None else len(self.written) * self.every
-        if not self.due(index):
-            return
-        if self.env is None:
-            self.env = make_render_env(self.task, self.seed)
-            atexit.register(self.close)  # before interpreter teardown, while the GL display lives
-        clip, ok = render_episode(self.env, self.actor, task_spec(self.task).max_episode_steps, seed=self.seed)
-        clip = caption(resize(clip, self.width), f"{frames} frames {'success' if ok else 'fail'}")
-        path = write_video(clip, self.out_dir / f"eval_{int(frames):09d}.gif", self.fps)
-        self.written.append(path)
-        exp = getattr(self.logger, "experiment", None)
-        if exp is not None and type(self.logger).__name__ == "WandbLogger":
-            import wandb
-
-            payload = {"eval/video": wandb.Video(str(path), format="gif")}
-            if hasattr(self.logger, "_log_payload"):  # keeps torchrl's step axis
-                self.logger._log_payload(payload, step=int(frames))
-            else:
-                exp.log(payload)
-
-    def close(self) -> None:
-        if self.env is not None:
-            self.env.close()
-            self.env = None
-
-
 class CheckpointHook:
     """Saves the run's :class:`~torchrl_sherpa.training.rundir.RunState` every ``every_frames``
     collected frames into ``<run>/checkpoints`` (the last ``keep`` are kept).
@@ -372,3 +303,4 @@ class CheckpointHook:
             self.save()
             frames = self.run.trainer.collected_frames
             self.next_save = (frames // self.every_frames + 1) * self.every_frames
+

@@ -14,7 +14,7 @@ Examples:
     >>> split_segments("sherpa+pr-seg3"), split_segments("herpa")
     (('sherpa+pr', 3), ('herpa', 2))
     >>> heuristic_id("inferior"), heuristic_id("superior", "torchrl_sherpa.heuristics:ReachHeuristic")
-    ('inferior', 'user-ReachHeuristic-7ae94a52')
+    ('inferior', 'user-ReachHeuristic-474cb183')
 """
 
 from __future__ import annotations

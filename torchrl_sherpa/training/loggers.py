@@ -54,10 +54,14 @@ def make_logger(
     wandb_id: str | None = None,
     wandb_mode: str | None = None,
     init_timeout: float = 20.0,
+    group: str | None = None,
+    tags: list[str] | None = None,
+    job_type: str | None = None,
 ):
     """A :mod:`torchrl.record.loggers` logger writing under ``run_dir``.
 
-    ``backend``: ``"csv"``, ``"tensorboard"``, ``"wandb"`` or ``"none"``. W&B runs in the mode
+    ``backend``: ``"csv"``, ``"tensorboard"``, ``"wandb"`` or ``"none"``; ``group``, ``tags`` and
+    ``job_type`` go to W&B (the others have no such notion). W&B runs in the mode
     :func:`wandb_mode` picks (offline under ``run_dir/wandb`` without a key; sync it later with
     ``wandb sync``). Online, a server that does not answer within ``init_timeout`` seconds (W&B's
     own ``init_timeout``, 90 s by default there) gives a warning and the run logs offline
@@ -82,7 +86,8 @@ def make_logger(
         mode = _wandb_mode(wandb_mode, f"{run_dir}/wandb")
         os.environ.setdefault("WANDB_SILENT", "true")
         kwargs: dict[str, Any] = {"config": config or {}, "resume": "allow", "exp_name": exp_name,
-                                  "save_dir": run_dir, "project": project, "id": wandb_id}
+                                  "save_dir": run_dir, "project": project, "id": wandb_id,
+                                  "group": group, "tags": list(tags or []), "job_type": job_type}
         if mode != "online":  # the init argument, since W&B reads WANDB_MODE once per process
             return WandbLogger(offline=mode == "offline", mode=mode, **kwargs)
         try:

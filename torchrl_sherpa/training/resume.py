@@ -100,7 +100,7 @@ def resume_config(stored: dict | DictConfig, cfg: DictConfig, overrides: Sequenc
 
     Examples:
         >>> stored = {"seed": 0, "collector": {"total_frames": 100}, "resume": None}
-        >>> new = OmegaConf.create({"seed": 0, "collector": {"total_frames": 50}, "resume": "r"})
+        >>> new = OmegaConf.create({"seed": 0, "collector": {"total_frames": 200}, "resume": "r"})
         >>> cfg = resume_config(stored, new, ["collector.total_frames=200", "resume=r"])
         >>> cfg.collector.total_frames, cfg.resume
         (200, 'r')
@@ -113,7 +113,7 @@ def resume_config(stored: dict | DictConfig, cfg: DictConfig, overrides: Sequenc
     if keys is None or any(OmegaConf.select(cfg, k, default=missing) is missing for k in keys):
         # no list, or a config-group override (``+method_label=...``) whose keys are not its
         # name: compare every key
-        given = {k: new for k, (_, new) in config_changes(base, cfg).items()}
+        given = {k: new for k, (_, new) in config_changes(base, cfg, known_only=True).items()}
     else:
         given = {k: OmegaConf.select(cfg, k) for k in keys}
     given["resume"] = cfg.get("resume")

@@ -17,7 +17,7 @@ import contextlib
 import json
 import logging
 import os
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.checkpoint import GlobalRNGState
 
 from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints, load_checkpoint, save_checkpoint
-from torchrl_sherpa.metrics import auc
+from torchrl_sherpa.training.summary import RunSummary
 
 __all__ = [
     "RESUME_SAFE_KEYS", "ResumeRefused", "RunDir", "RunDirLocked", "RunState", "RunSummary", "config_changes",
@@ -41,7 +41,7 @@ RESUME_SAFE_KEYS = (
     "resume", "force", "progress_bar", "device", "collector.total_frames", "eval.every_frames",
     "eval.video_every", "eval.stop_at_success", "eval.heuristic_baseline", "checkpoint.every_frames",
     "checkpoint.keep", "logger.backend", "logger.project", "logger.exp_name", "logger.log_interval",
-    "logger.init_timeout",
+    "logger.init_timeout", "logger.group", "logger.tags", "logger.job_type",
 )
 
 
@@ -56,12 +56,17 @@ def _flat(container: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def config_changes(old: DictConfig | dict, new: DictConfig | dict) -> dict[str, tuple[Any, Any]]:
+def config_changes(old: DictConfig | dict, new: DictConfig | dict, known_only: bool = False) -> dict[str, tuple[Any, Any]]:
     """``{dotted key: (old, new)}`` for every leaf that differs (``hydra`` keys ignored).
+
+    ``known_only``: leave out keys ``old`` lacks (a field added to the schema since ``old`` was
+    written takes its default; comparing it would refuse every older run).
 
     Examples:
         >>> config_changes({"a": {"b": 1, "c": 2}}, {"a": {"b": 1, "c": 3}, "d": 4})
         {'a.c': (2, 3), 'd': (None, 4)}
+        >>> config_changes({"a": 1}, {"a": 1, "d": 4}, known_only=True)
+        {}
     """
     def plain(c):
         c = OmegaConf.to_container(c, resolve=True) if isinstance(c, DictConfig) else dict(c)
@@ -69,87 +74,8 @@ def config_changes(old: DictConfig | dict, new: DictConfig | dict) -> dict[str, 
         return _flat(c)
 
     a, b = plain(old), plain(new)
-    return {k: (a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
-
-
-@dataclass
-class RunSummary:
-    """``summary.json``: what a finished run measured.
-
-    Percentages are in % (``max_success``, ``final_success``, ``auc`` (eq. 12),
-    ``heuristic_success``); ``eval_curve`` holds success rates in [0, 1]. ``variant`` is the
-    heuristic id (:func:`~torchrl_sherpa.training.labels.heuristic_id`).
-
-    Examples:
-        >>> s = RunSummary.from_curve(task="FetchReach-v4", method="sherpa", label="sherpa", variant="superior",
-        ...                           seed=0, frames=[0, 100, 200], success=[0.0, 0.5, 1.0])
-        >>> s.max_success, s.final_success, s.auc
-        (100.0, 100.0, 50.0)
-        >>> RunSummary.from_dict(s.to_dict()) == s
-        True
-    """
-
-    task: str
-    method: str
-    label: str
-    variant: str
-    seed: int
-    eval_curve: dict
-    max_success: float
-    final_success: float
-    auc: float
-    total_frames: int = 0
-    heuristic_source: str | None = None
-    num_segments: int | None = None
-    phase_reward: bool = False
-    stopped_at_success: int | None = None
-    heuristic_success: float | None = None
-    norm_frames: int = 0
-    resumed_from: str | None = None
-    updates: int = 0
-    skipped_updates: int = 0
-    buffer_sizes: dict | None = None
-    wall_time_s: float = 0.0
-    eval_time_s: float = 0.0
-    checkpoint_time_s: float = 0.0
-    run_dir: str = ""
-
-    @classmethod
-    def from_curve(cls, frames: list[int], success: list[float], t_max: int | None = None, **kw) -> "RunSummary":
-        """A summary from an eval curve: Max, final and AUC over ``[0, t_max]`` (default: the last frame)."""
-        frames, success = [int(f) for f in frames], [float(s) for s in success]
-        kw.setdefault("total_frames", int(t_max if t_max is not None else (frames[-1] if frames else 0)))
-        nan = float("nan")
-        return cls(
-            eval_curve={"frames": frames, "success": success},
-            max_success=100.0 * max(success) if success else nan,
-            final_success=100.0 * success[-1] if success else nan,
-            auc=auc(frames, success, t_max=t_max) if success else nan,
-            **kw,
-        )
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Any) -> "RunSummary":
-        """Reads a summary dict; raises ``ValueError`` naming what is missing or malformed."""
-        if not isinstance(data, dict):
-            raise ValueError(f"a summary must be a JSON object, got {type(data).__name__}.")
-        known = {f.name for f in fields(cls)}
-        missing = [k for k in ("task", "method", "seed", "eval_curve") if k not in data]
-        if missing:
-            raise ValueError(f"summary lacks {', '.join(missing)}.")
-        curve = data["eval_curve"]
-        if not (isinstance(curve, dict) and isinstance(curve.get("frames"), list)
-                and isinstance(curve.get("success"), list) and len(curve["frames"]) == len(curve["success"])):
-            raise ValueError("summary's eval_curve must hold equal-length 'frames' and 'success' lists.")
-        kw = {k: v for k, v in data.items() if k in known}
-        kw.setdefault("label", data["method"])
-        kw.setdefault("variant", "superior")
-        for k in ("max_success", "final_success", "auc"):
-            kw.setdefault(k, float("nan"))
-        return cls(**kw)
+    keys = set(a) if known_only else set(a) | set(b)
+    return {k: (a.get(k), b.get(k)) for k in sorted(keys) if a.get(k) != b.get(k)}
 
 
 class RunDirLocked(RuntimeError):
@@ -366,7 +292,7 @@ class RunState:
         if "config" not in state:  # written before checkpoints held their config
             log.warning("checkpoint %s holds no config: only its task and method were checked", where)
             return {}
-        changes = config_changes(state["config"], self.cfg)
+        changes = config_changes(state["config"], self.cfg, known_only=True)
         refuse_unsafe(changes, f"Checkpoint {where} was written with another config")
         return changes
 

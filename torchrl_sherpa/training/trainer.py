@@ -49,9 +49,9 @@ from torchrl_sherpa.training.hooks import (
     HeuristicCheck,
     NonFiniteLossError,
     ScheduleStep,
-    VideoHook,
 )
 from torchrl_sherpa.training.labels import heuristic_id, run_label
+from torchrl_sherpa.training.observers import TrainMetrics, VideoHook
 from torchrl_sherpa.training.methods import BuildContext, build_method, get_method
 from torchrl_sherpa.training.resume import resume_config, resume_point, resume_target
 from torchrl_sherpa.training.rundir import RunDir, RunState, RunSummary
@@ -158,11 +158,13 @@ def build_run(
         env.set_seed(seed + int(start_frames))
     collector = make_collector(env, parts.policy, cfg.collector.frames_per_batch,
                                cfg.collector.total_frames - int(start_frames), device=device)
+    ident = _identity(cfg)
     logger = make_logger(
         cfg.logger.backend, str(run_dir),
-        exp_name=cfg.logger.exp_name or f"{cfg.method}_{cfg.env.task}_s{seed}",
+        exp_name=cfg.logger.exp_name or f"{ident['label']}_{cfg.env.task}_{ident['variant']}_s{seed}",
         project=cfg.logger.project, config=OmegaConf.to_container(cfg, resolve=True), wandb_id=wandb_id,
-        init_timeout=cfg.logger.init_timeout,
+        init_timeout=cfg.logger.init_timeout, group=cfg.logger.group or f"{cfg.env.task}/{ident['label']}",
+        tags=[*cfg.logger.tags, cfg.env.task, ident["label"], ident["variant"]], job_type=cfg.logger.job_type,
     )
     stepper = GuardedOptimizationStepper(cfg.optim.on_nonfinite, parts.delayed_terms,
                                          cfg.optim.max_skipped, cfg.optim.skip_window)
@@ -186,6 +188,8 @@ def build_run(
     eval_hook = EvalHook(eval_env, parts.actor, cfg.eval.every_frames, cfg.eval.episodes, max_steps, logger,
                          stop_at=cfg.eval.stop_at_success)
     eval_hook.register(trainer)
+    if logger is not None:
+        TrainMetrics(logger, stepper, parts.replay, cfg.logger.log_interval).register(trainer)
     if cfg.eval.video_every:
         VideoHook(cfg.env.task, parts.actor, cfg.eval.video_every, RunDir(run_dir).videos_dir, logger).attach(eval_hook)
     # every stateful part once, by name: a checkpoint saves and restores exactly these
@@ -329,6 +333,9 @@ def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) ->
     if cfg.eval.heuristic_baseline:
         heuristic_success = evaluate(run.eval_env, run.heuristic, cfg.eval.episodes,
                                      task_spec(cfg.env.task).max_episode_steps, ExplorationType.RANDOM).success
+        if run.logger is not None:  # a constant line beside eval/success, at every evaluation
+            run.eval_hook.callbacks.append(
+                lambda frames, _: run.logger.log_scalar("eval/heuristic_success", heuristic_success, step=frames))
     with GracefulStop(run.trainer) as stop:
         if run.trainer.collected_frames < cfg.collector.total_frames and run.eval_hook.stopped_at is None:
             try:
