@@ -334,7 +334,6 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if cfg.collector.total_frames < cfg.collector.frames_per_batch:
         raise ValueError("collector.total_frames must be >= collector.frames_per_batch.")
-    check_stop_at(cfg.eval.get("stop_at_success"))
     if method.learns:
         method.check(cfg)
 
