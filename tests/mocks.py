@@ -94,15 +94,20 @@ def make_mock_env(batch_size=(), max_steps: int = 50, terminate_at=None) -> Tran
     return env
 
 
+class _Const(torch.nn.Module):
+    def __init__(self, value: float, action_dim: int):
+        super().__init__()
+        self.value, self.action_dim = float(value), int(action_dim)
+
+    def forward(self, obs):
+        return torch.full((*obs.shape[:-1], self.action_dim), self.value)
+
+
 class ConstantPolicy(TensorDictModule):
-    """Writes a constant action (to tell who acted from the action alone)."""
+    """Writes a constant action (to tell who acted from the action alone); picklable, for workers."""
 
     def __init__(self, value: float, action_dim: int = 3):
-        class _Const(torch.nn.Module):
-            def forward(self, obs):
-                return torch.full((*obs.shape[:-1], action_dim), value)
-
-        super().__init__(_Const(), in_keys=["observation"], out_keys=["action"])
+        super().__init__(_Const(value, action_dim), in_keys=["observation"], out_keys=["action"])
 
 
 class _ReachFirst(torch.nn.Module):

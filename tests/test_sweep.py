@@ -26,20 +26,23 @@ from torchrl_sherpa.training import run_label
 
 
 @pytest.mark.parametrize(
-    "label,method,pr,n",
-    [("sherpa", "sherpa", False, 2), ("sherpa+pr", "sherpa", True, 2), ("sherpa-seg5", "sherpa", False, 5),
-     ("sherpa+pr-seg10", "sherpa", True, 10), ("herpa+pr", "herpa", True, 2), ("heuristic", "heuristic", False, 2)],
+    "label,method,pr,n,preset",
+    [("sherpa", "sherpa", False, 2, None), ("sherpa+pr", "sherpa", True, 2, None),
+     ("sherpa-seg5", "sherpa", False, 5, None), ("sherpa+pr-seg10", "sherpa", True, 10, None),
+     ("herpa+pr", "herpa", True, 2, None), ("heuristic", "heuristic", False, 2, None),
+     ("sherpa@fast", "sherpa", False, 2, "fast"), ("sherpa+pr-seg3@mcbound", "sherpa", True, 3, "mcbound")],
 )
-def test_method_labels_round_trip_to_run_labels(label, method, pr, n):
+def test_method_labels_round_trip_to_run_labels(label, method, pr, n, preset):
     p = parse_method_label(label)
-    assert p == {"method": method, "phase_reward": pr, "num_segments": n}
-    assert run_label(method, pr, n) == label  # the run directory has the name the user typed
+    assert p == {"method": method, "phase_reward": pr, "num_segments": n, "preset": preset}
+    assert run_label(method, pr, n, preset) == label  # the run directory has the name the user typed
 
 
 @pytest.mark.parametrize(
     "label,match",
     [("ppo", "Unknown method label"), ("sherpa-seg2", "write 'sherpa'"), ("herpa-seg3", "write 'herpa'"),
-     ("heuristic+pr", "write 'heuristic'"), ("sherpa-pr", "Unknown method label")],
+     ("heuristic+pr", "write 'heuristic'"), ("sherpa-pr", "Unknown method label"),
+     ("sherpa@Fast", "Unknown method label")],
 )
 def test_bad_method_labels_name_the_fix(label, match):
     with pytest.raises(SweepError, match=match):
@@ -69,7 +72,8 @@ def test_command_is_one_multirun_with_every_other_override(tmp_path):
 
 
 def test_grid_fields_cannot_be_overridden_directly():
-    for arg in ("seed=3", "method=herpa", "phase_reward=true", "relay.num_segments=5", "env.task=FetchPush-v4"):
+    for arg in ("seed=3", "method=herpa", "phase_reward=true", "relay.num_segments=5", "env.task=FetchPush-v4",
+                "+preset=fast"):
         with pytest.raises(SweepError, match=r"would override the grid"):
             parse_sweep_args(["tasks=[FetchReach-v4]", "methods=[sherpa]", arg])
     with pytest.raises(SweepError, match="needs methods"):

@@ -341,3 +341,9 @@ def test_heuristic_method_writes_the_same_summary(tmp_path):
     assert summary["max_success"] == summary["heuristic_success"] == 100.0  # FetchReach heuristic
     assert summary["auc"] == pytest.approx(100.0)
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
+
+
+def test_tensorboard_logger_writes_event_files(tmp_path):
+    train(cfg_with(*TINY, "logger.backend=tensorboard"), tmp_path)
+    events = list(tmp_path.rglob("events.out.tfevents.*"))
+    assert events and all(e.stat().st_size > 0 for e in events)

@@ -116,7 +116,8 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
         last step), ``achieved_displacement`` (how far the achieved goal moved from start to end:
         for the push tasks, the object) and ``discounted_return`` (``sum_t gamma^t r_t`` of the
         env's reward over the episode's steps, with no bootstrap after a time limit) and
-        ``nonfinite_actions`` (steps whose action held a NaN or inf); and, when the policy is a
+        ``nonfinite_actions`` (steps whose action held a NaN or inf), ``steps_to_success`` (the
+        steps until ``is_success`` first held within the episode, ``-1`` if it never did); and, when the policy is a
         heuristic that writes ``"heuristic_phase"``, ``last_phase`` (its phase on the last step).
 
     Examples:
@@ -129,6 +130,8 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
         >>> out = episode_outcomes(td, gamma=0.5)
         >>> out["success"].tolist(), out["steps"].tolist(), out["goal_distance_start"].tolist(), out["discounted_return"].tolist()
         ([True], [2], [2.0], [-1.0])
+        >>> out["steps_to_success"].tolist()
+        [2]
     """
     _check_gamma(gamma)
     if rollout.ndim == 1:
@@ -148,6 +151,8 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
     ret = (reward * discount * in_episode).sum(-1)
     action = rollout.get("action", None)
     bad = torch.zeros_like(in_episode) if action is None else ~torch.isfinite(action).reshape(*batch, -1).all(-1)
+    succ = rollout.get(("next", "is_success")).reshape(*batch).bool() & in_episode
+    first = torch.where(succ, steps, torch.full_like(steps, steps.shape[-1])).min(-1).values
     extra = {}
     phase = rollout.get("heuristic_phase", None)
     if phase is not None:  # the heuristic's condition phase on the episode's last step
@@ -162,6 +167,7 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
             "achieved_displacement": moved,
             "discounted_return": ret,
             "nonfinite_actions": (bad & in_episode).sum(-1),
+            "steps_to_success": torch.where(succ.any(-1), first + 1, torch.full_like(first, -1)),
             **extra,
         },
         batch_size=batch[:-1],

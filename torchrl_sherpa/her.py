@@ -28,6 +28,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import HERReplayBuffer, LazyTensorStorage
 
+from torchrl_sherpa.episodes import EpisodeStager
 from torchrl_sherpa.envs import POLICY_OBS_KEY
 
 __all__ = ["GoalHERReplayBuffer", "HERReplay", "make_goal_reward_fn"]
@@ -184,8 +185,7 @@ class HERReplay:
         self.batch_size = batch_size
         self.learning_starts = int(learning_starts)
         self.done_key = done_key
-        self.routed_frames = 0
-        self._pending: list[TensorDictBase | None] = []
+        self._stager = EpisodeStager(done_key)
 
     @classmethod
     def make(
@@ -216,7 +216,16 @@ class HERReplay:
     @property
     def pending_frames(self) -> int:
         """Frames of unfinished episodes not yet written."""
-        return sum(p.shape[0] for p in self._pending if p is not None)
+        return self._stager.pending_frames
+
+    @property
+    def routed_frames(self) -> int:
+        """Frames collected into this buffer so far (written or waiting)."""
+        return self._stager.seen_frames
+
+    @routed_frames.setter
+    def routed_frames(self, value: int) -> None:
+        self._stager.seen_frames = int(value)
 
     def buffers(self) -> dict[str, Any]:
         """The replay buffers a checkpoint dumps, by name."""
@@ -224,28 +233,8 @@ class HERReplay:
 
     def extend(self, batch: TensorDictBase) -> TensorDictBase:
         """Writes the finished episodes of a collected batch; returns the batch unchanged."""
-        mask = batch.get(("collector", "mask"), None)
-        envs = batch if batch.ndim >= 2 else batch.unsqueeze(0)
-        envs = envs.reshape(-1, envs.shape[-1])
-        if len(self._pending) != envs.shape[0]:
-            self._pending = [None] * envs.shape[0]
-        if mask is not None:
-            mask = mask.reshape(envs.shape)
-        for i in range(envs.shape[0]):  # per env: only the episode bookkeeping, not the policy
-            seq = envs[i] if mask is None else envs[i][mask[i]]
-            if seq.shape[0] == 0:
-                continue
-            self.routed_frames += seq.shape[0]
-            if self._pending[i] is not None:
-                seq = torch.cat([self._pending[i], seq], 0)
-            done = seq.get(self.done_key).reshape(seq.shape[0], -1).any(-1)
-            ends = done.nonzero()
-            if ends.numel() == 0:
-                self._pending[i] = seq
-                continue
-            last = int(ends[-1]) + 1
-            self.buffer.extend(seq[:last])
-            self._pending[i] = seq[last:] if last < seq.shape[0] else None
+        for seq in self._stager.push(batch):
+            self.buffer.extend(seq)
         return batch
 
     def sample(self, batch_size: int | None = None) -> TensorDictBase:
@@ -274,4 +263,4 @@ class HERReplay:
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.buffer.load_state_dict(state_dict["buffer"])
         self.routed_frames = int(state_dict["routed_frames"])
-        self._pending = []
+        self._stager.reset()

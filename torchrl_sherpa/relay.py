@@ -8,10 +8,19 @@
 Both write ``"relay_source"`` (int64, ``0`` actor, ``1`` heuristic, shape ``[*B, 1]``) on every
 step, so that a :class:`~torchrl_sherpa.replay.SourceSplitReplayBuffer` can route each transition
 to D_RL or D_H (eq. 2-3). Under deterministic exploration (evaluation) only the actor acts.
+
+**Randomness, pickling and workers.** With a ``generator`` the draws come from it (and its state
+travels with the module's state dict, for checkpoints). With ``generator=None`` they come from the
+process's global RNG, which TorchRL's multi-process collectors seed per worker
+(``torch.manual_seed(seed_i)`` on ``set_seed``). Both policies pickle (spawn, ``copy.deepcopy``);
+unpickled in *another* process (a collector worker) a relay drops its generator and draws from
+that worker's seeded global RNG, so workers draw independent, reproducible segments instead of
+replaying one schedule. The per-step draw compiles with ``torch.compile(fullgraph=True)``.
 """
 
 from __future__ import annotations
 
+import os
 from typing import Callable
 
 import torch
@@ -90,7 +99,8 @@ class _MixingPolicy(TensorDictModuleBase):
         self.action_key = action_key
         self.source_key = source_key
         self.is_init_key = is_init_key
-        self.generator = generator if generator is not None else torch.Generator()
+        self.generator = generator
+        self._owner_pid = os.getpid()
         self._state_keys = list(state_keys)
         in_keys = []
         for k in [*actor.in_keys, *heuristic.in_keys, is_init_key, *self._state_keys]:
@@ -119,16 +129,38 @@ class _MixingPolicy(TensorDictModuleBase):
             )
 
     def seed(self, seed: int) -> None:
-        """Seeds the generator that draws sources (and switch points)."""
+        """Seeds the generator that draws sources (and switch points); makes one if there is none."""
+        if self.generator is None:
+            self.generator = torch.Generator()
         self.generator.manual_seed(int(seed))
 
     # generator state travels with the module's state dict (checkpoints)
     def get_extra_state(self):
-        return {"generator": self.generator.get_state()}
+        return {} if self.generator is None else {"generator": self.generator.get_state()}
 
     def set_extra_state(self, state) -> None:
         if state and "generator" in state:
+            if self.generator is None:
+                self.generator = torch.Generator()
             self.generator.set_state(state["generator"])
+
+    def __getstate__(self):
+        # a torch.Generator cannot cross into a spawned process (TorchRL's worker start fails on
+        # it); its state goes as bytes, and only a copy in this same process takes it back
+        state = self.__dict__.copy()
+        gen = state.pop("generator", None)
+        state["_generator_bytes"] = None if gen is None else (str(gen.device), gen.get_state().numpy().tobytes())
+        return state
+
+    def __setstate__(self, state) -> None:
+        state = dict(state)
+        saved = state.pop("_generator_bytes", None)
+        super().__setstate__(state)
+        self.generator = None
+        if saved is not None and state.get("_owner_pid") == os.getpid():
+            self.generator = torch.Generator(device=saved[0])
+            self.generator.set_state(torch.frombuffer(bytearray(saved[1]), dtype=torch.uint8))
+        self._owner_pid = os.getpid()
 
     def _state_primer(self) -> TensorDictPrimer | None:
         return None
@@ -232,7 +264,12 @@ class RelayPolicy(_MixingPolicy):
         max_episode_steps: the episode length ``l``.
 
     Keyword Args:
-        generator: a :class:`torch.Generator` for the draws (seed it, or call :meth:`seed`).
+        switch_horizon: draw the switch points from ``[1, h-1]`` with ``h = switch_horizon``
+            instead of ``[1, l-1]`` (``None``, the paper). A departure from the paper for tasks
+            whose episodes end at success long before ``l``: with ``h`` near the heuristic's
+            steps to success, every heuristic-first episode hands over before it ends.
+        generator: a :class:`torch.Generator` for the draws (seed it, or call :meth:`seed`);
+            ``None``: the process's global RNG (seeded per worker by TorchRL's collectors).
         action_key, source_key, is_init_key, step_count_key: tensordict keys.
 
     Examples:
@@ -256,6 +293,7 @@ class RelayPolicy(_MixingPolicy):
         num_segments: int = 2,
         max_episode_steps: int = 50,
         *,
+        switch_horizon: int | None = None,
         generator: torch.Generator | None = None,
         action_key="action",
         source_key="relay_source",
@@ -274,8 +312,18 @@ class RelayPolicy(_MixingPolicy):
                 f"the {num_segments - 1} switch points are distinct steps of [1, {max_episode_steps - 1}], "
                 f"so num_segments must be <= {max_episode_steps}."
             )
+        if switch_horizon is not None:
+            if isinstance(switch_horizon, bool) or not isinstance(switch_horizon, int) or not (
+                max(num_segments, 2) <= switch_horizon <= max_episode_steps
+            ):
+                raise ValueError(
+                    f"switch_horizon={switch_horizon!r}: the {num_segments - 1} switch points are distinct steps "
+                    f"of [1, h-1], so h must be an integer in [{max(num_segments, 2)}, {max_episode_steps}] "
+                    "(the episode length), or None for the paper's [1, l-1]."
+                )
         self.num_segments = int(num_segments)
         self.max_episode_steps = int(max_episode_steps)
+        self.switch_horizon = None if switch_horizon is None else int(switch_horizon)
         self.step_count_key = step_count_key
         self.switches_key = switches_key
         self.first_key = first_key
@@ -317,9 +365,11 @@ class RelayPolicy(_MixingPolicy):
                 )
             switches = torch.zeros(*batch_shape, max(self.num_segments - 1, 1), dtype=torch.int64)
             first = torch.zeros(*batch_shape, 1, dtype=torch.int64)
-        if bool(is_init.any()):  # draw only on steps where some episode starts
+        # eager: draw only on steps where some episode starts; compiled: always (no graph break)
+        if torch.compiler.is_compiling() or bool(is_init.any()):
             numel = batch_shape.numel()
-            new_sw = draw_switch_points(numel, self.num_segments, self.max_episode_steps, self.generator)
+            horizon = self.max_episode_steps if self.switch_horizon is None or self.num_segments == 1 else self.switch_horizon
+            new_sw = draw_switch_points(numel, self.num_segments, horizon, self.generator)
             new_first = torch.randint(0, 2, (numel, 1), generator=self.generator, dtype=torch.int64)
             new_sw = new_sw.reshape(*batch_shape, -1).to(switches.device)
             new_first = new_first.reshape(*batch_shape, 1).to(first.device)
@@ -352,7 +402,7 @@ class StepwiseInjectionPolicy(_MixingPolicy):
         prob: injection probability, a float in [0, 1] or ``Callable[[int], float]`` of frames.
 
     Keyword Args:
-        generator: a :class:`torch.Generator` for the draws.
+        generator: a :class:`torch.Generator` for the draws (``None``: the global RNG).
 
     Examples:
         >>> from torchrl_sherpa.heuristics import make_heuristic
@@ -398,7 +448,7 @@ class StepwiseInjectionPolicy(_MixingPolicy):
         self.frames += int(frames)
 
     def get_extra_state(self):
-        return {"generator": self.generator.get_state(), "frames": self.frames}
+        return {**super().get_extra_state(), "frames": self.frames}
 
     def set_extra_state(self, state) -> None:
         super().set_extra_state(state)

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import torch
 from tensordict import NestedKey, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 
+from torchrl_sherpa.episodes import EpisodeStager
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
 
 __all__ = ["SourceSplitReplayBuffer", "make_source_buffers"]
@@ -66,6 +67,10 @@ class SourceSplitReplayBuffer:
         init_random_frames: frames of the collector's random warm-up to route to D_RL.
         learning_starts: stored transitions (both buffers together) before the first sample
             the Trainer hook hands out.
+        episode_fn: when given, frames wait until their episode ends
+            (:class:`~torchrl_sherpa.episodes.EpisodeStager`) and each finished sequence goes
+            through ``episode_fn`` before it is routed (the Monte-Carlo bound,
+            :class:`~torchrl_sherpa.returns.SegmentReturns`, writes its returns this way).
         keys: the entries to store (``source_key`` is always kept); ``None`` stores every
             entry of the collected batch. The recipe stores what the loss reads
             (``loss.in_keys``): 7 of the ~32 entries of a Fetch transition, which halves the
@@ -94,7 +99,10 @@ class SourceSplitReplayBuffer:
         init_random_frames: int = 0,
         learning_starts: int = 0,
         keys: Sequence[NestedKey] | None = None,
+        episode_fn: Callable[[TensorDictBase], TensorDictBase] | None = None,
     ) -> None:
+        self.episode_fn = episode_fn
+        self.stager = EpisodeStager() if episode_fn is not None else None
         self.heuristic_buffer = heuristic_buffer
         self.actor_buffer = actor_buffer
         self.batch_size = self._check_batch_size(batch_size)
@@ -119,7 +127,21 @@ class SourceSplitReplayBuffer:
         return len(self.heuristic_buffer) + len(self.actor_buffer)
 
     def extend(self, batch: TensorDictBase) -> TensorDictBase:
-        """Routes a collected batch into the two buffers; returns the batch unchanged."""
+        """Routes a collected batch into the two buffers (with ``episode_fn``: its finished
+        episodes); returns the batch unchanged."""
+        if self.stager is None:
+            self._route(batch)
+        else:
+            for seq in self.stager.push(batch):
+                self._route(self.episode_fn(seq))
+        return batch
+
+    @property
+    def pending_frames(self) -> int:
+        """Frames waiting for their episode to end (0 without ``episode_fn``)."""
+        return 0 if self.stager is None else self.stager.pending_frames
+
+    def _route(self, batch: TensorDictBase) -> None:
         flat = batch
         mask = batch.get(("collector", "mask"), None)
         if mask is not None:
@@ -127,7 +149,7 @@ class SourceSplitReplayBuffer:
         flat = flat.reshape(-1)
         n = flat.shape[0]
         if n == 0:
-            return batch
+            return
         source = flat.get(self.source_key, None)
         random_rows = torch.zeros(n, dtype=torch.bool)
         left = self.init_random_frames - self.routed_frames
@@ -156,7 +178,6 @@ class SourceSplitReplayBuffer:
         if bool((~is_h).any()):
             self.actor_buffer.extend(flat[(~is_h).to(flat.device) if flat.device else ~is_h])
         self.routed_frames += n
-        return batch
 
     def buffers(self) -> dict[str, TensorDictReplayBuffer]:
         """The replay buffers a checkpoint dumps, by name."""
@@ -221,3 +242,5 @@ class SourceSplitReplayBuffer:
         self.heuristic_buffer.load_state_dict(state_dict["heuristic_buffer"])
         self.actor_buffer.load_state_dict(state_dict["actor_buffer"])
         self.routed_frames = int(state_dict["routed_frames"])
+        if self.stager is not None:
+            self.stager.reset()

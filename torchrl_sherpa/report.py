@@ -31,6 +31,7 @@ import numpy as np
 
 from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.metrics import norm_scores
+from torchrl_sherpa.screening import lever_table, runs_in_progress
 from torchrl_sherpa.training.labels import DEFAULT_SEGMENTS, split_segments
 from torchrl_sherpa.training.rundir import RunDir
 
@@ -163,7 +164,8 @@ def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 def table_i(cells, variant: str = "superior") -> tuple[list[str], list[list[str]]]:
     """Table I: methods × tasks (Max, AUC), Norm, and a heuristic row. Segment ablations are left out."""
     tasks = _tasks(cells)
-    labels = _sort_labels(lab for (t, lab, v) in cells if v == variant and lab != "heuristic" and not _is_ablation(lab))
+    labels = _sort_labels(lab for (t, lab, v) in cells
+                          if v == variant and lab != "heuristic" and not _is_ablation(lab) and "@" not in lab)
     aucs = {lab: {t: cells[(t, lab, variant)].stat("auc")[0] for t in tasks if (t, lab, variant) in cells}
             for lab in labels}
     norms = norm_scores(aucs) if aucs else {}
@@ -356,7 +358,7 @@ def write_report(
     cells = collect(summaries, duplicates)
     tables = {"table_i": table_i(cells, variant)}
     for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
-                    ("heuristic_variants", _variant_table(cells))):
+                    ("heuristic_variants", _variant_table(cells)), ("levers", lever_table(cells, variant))):
         if t is not None:
             tables[name] = t
     figures: list[Path] = []
@@ -374,12 +376,18 @@ def write_report(
         "table_ii": f"Table II: ablation of segments and phase rewards ({variant} heuristic)",
         "segments": f"Number of segments (Fig. 4; {variant} heuristic)",
         "heuristic_variants": "Heuristic quality (Fig. 5)",
+        "levers": f"Presets beyond the paper (`<label>@<preset>`) beside their base ({variant} heuristic; "
+                  "final actor and heuristic on the same eval_run episodes)",
     }
     seeds = [len(c.runs) for c in cells.values()]
     md = [f"# Results from `{root}`\n",
           f"{len(summaries)} runs; {min(seeds)}–{max(seeds)} seeds per (task, method, variant).\n"]
     for name, (header, rows) in tables.items():
         md += [f"## {titles[name]}\n", _markdown(header, rows)]
+    progress = runs_in_progress(root)
+    if progress:
+        md.append("## Runs in progress (no summary yet; not in the tables above)\n")
+        md.append(_markdown(["task", "label", "heuristic", "seed", "frames (last checkpoint)", "run"], progress))
     if duplicates:
         md.append("## Duplicate runs\n")
         md.append("Two summaries of one seed: the one that ran more frames (then the newer file) is used.\n")
@@ -394,6 +402,7 @@ def write_report(
         "cells": [{"task": c.task, "label": c.label, "variant": c.variant, "seeds": c.seeds,
                    "max_success": c.stat("max_success"), "auc": c.stat("auc")} for c in cells.values()],
         "tables": {k: {"header": h, "rows": r} for k, (h, r) in tables.items()},
+        "in_progress": progress,
     }
     (out / "results.json").write_text(json.dumps(results, indent=2))
     if wandb_run is not None:

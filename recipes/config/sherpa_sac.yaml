@@ -10,9 +10,9 @@ defaults:
 
 hydra:
   run:
-    dir: runs/${env.task}/${run_label:${method},${phase_reward},${relay.num_segments}}/${heuristic_id:${heuristic.variant},${heuristic.source}}/seed${seed}
+    dir: runs/${env.task}/${run_label:${method},${phase_reward},${relay.num_segments},${preset}}/${heuristic_id:${heuristic.variant},${heuristic.source}}/seed${seed}
   sweep:
     dir: runs
-    subdir: ${env.task}/${run_label:${method},${phase_reward},${relay.num_segments}}/${heuristic_id:${heuristic.variant},${heuristic.source}}/seed${seed}
+    subdir: ${env.task}/${run_label:${method},${phase_reward},${relay.num_segments},${preset}}/${heuristic_id:${heuristic.variant},${heuristic.source}}/seed${seed}
   job:
     chdir: false

@@ -19,6 +19,7 @@ Examples:
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
 from typing import Any, List, Optional, Sequence
 
 from hydra.core.config_store import ConfigStore
@@ -27,10 +28,12 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.heuristics import make_heuristic
 from torchrl_sherpa.training.labels import register_resolvers
-from torchrl_sherpa.training.methods import get_method
+from torchrl_sherpa.training.levers import check_levers
+from torchrl_sherpa.training.methods import get_method, split_replay
 
 __all__ = [
-    "SherpaConfig", "check_device", "check_ranges", "check_stop_at", "make_config", "register_configs",
+    "PRESET_DIR", "SherpaConfig", "check_device", "check_ranges", "check_stop_at", "load_preset", "make_config",
+    "preset_names", "register_configs", "with_schema_defaults",
     "resolve_device", "validate_config",
 ]
 
@@ -62,6 +65,19 @@ class HeuristicConfig:
 @dataclass
 class RelayConfig:
     num_segments: int = _r(2, 1)  #: contiguous segments per episode (paper: 2; ablations 1, 3, 5, 10)
+    #: t_s ~ U(1, h-1): null (h = the episode length, the paper) | <int> | auto (the heuristic's
+    #: median steps to success on horizon_episodes episodes); a departure from the paper
+    switch_horizon: Any = None
+    horizon_episodes: int = _r(10, 1)
+
+
+@dataclass
+class ValueConfig:
+    """Departures from the paper's critic target (:mod:`torchrl_sherpa.training.levers`)."""
+
+    #: off (paper) | heuristic | all: TD targets of those rows bounded below by their segment's own return
+    mc_bound: str = "off"
+    reward_floor: float = -1.0  #: the smallest reward of a step (the bound's tail is floor / (1 - gamma))
 
 
 @dataclass
@@ -131,6 +147,7 @@ class OptimConfig:
     skip_window: int = _r(100, 1)
     #: auto | true | false: PyTorch's fused Adam kernel (auto: where the device has it)
     fused: Any = "auto"
+    autocast: str = "off"  #: off | bf16: the loss forward under torch.autocast (a departure)
 
 
 @dataclass
@@ -139,6 +156,9 @@ class NetworkConfig:
     activation: str = "relu"
     obs_norm: bool = True
     obs_norm_episodes: int = _r(10, 0)  #: episodes (heuristic + random actions) that fit the frozen normaliser
+    critic_layer_norm: bool = False  #: LayerNorm after each hidden layer of the critics (RLPD; a departure)
+    num_critics: int = _r(2, 2)  #: critics; > 2: REDQ's ensemble (TorchRL REDQLoss; a departure)
+    critic_subset: int = _r(2, 1)  #: with num_critics > 2: critics in the target's random-subset min
 
 
 @dataclass
@@ -178,6 +198,8 @@ class SherpaConfig:
     """Every field of a run. ``method`` is set by the ``method`` config group."""
 
     method: str = "sherpa"
+    #: set by +preset=<name> (recipes/config/preset/); the run label gains @<name>
+    preset: Optional[str] = None
     seed: int = _r(0, 0)
     device: str = "cpu"  #: cpu | cuda | cuda:<n> | auto (CUDA when present)
     progress_bar: bool = True
@@ -188,6 +210,7 @@ class SherpaConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     relay: RelayConfig = field(default_factory=RelayConfig)
+    value: ValueConfig = field(default_factory=ValueConfig)
     herpa: HerpaConfig = field(default_factory=HerpaConfig)
     rlingua: RLinguaConfig = field(default_factory=RLinguaConfig)
     her: HERConfig = field(default_factory=HERConfig)
@@ -211,19 +234,54 @@ def register_configs() -> None:
 register_configs()
 
 
+#: the ``preset`` config group (``+preset=<name>``): options beyond the paper, several at once
+PRESET_DIR = Path(__file__).resolve().parents[2] / "recipes" / "config" / "preset"
+
+
+def preset_names() -> tuple[str, ...]:
+    """The presets of :data:`PRESET_DIR` (empty outside a source checkout)."""
+    return tuple(sorted(p.stem for p in PRESET_DIR.glob("*.yaml")))
+
+
+def load_preset(name: str) -> DictConfig:
+    """The overrides of ``recipes/config/preset/<name>.yaml``; a ``ValueError`` lists the presets."""
+    path = PRESET_DIR / f"{name}.yaml"
+    if not path.is_file():
+        raise ValueError(f"+preset={name!r}: no such preset; presets: {', '.join(preset_names()) or '(none found)'}.")
+    return OmegaConf.load(path)
+
+
 def make_config(overrides: Sequence[str] = ()) -> DictConfig:
     """A run config without Hydra: :class:`SherpaConfig` with dotlist ``overrides`` applied.
 
     Typed like the Hydra-composed one (a wrong type or unknown key raises, naming the field);
-    ``method=<name>`` must name a registered method. Hydra's own ``hydra.*`` keys are not part
-    of it.
+    ``method=<name>`` must name a registered method; ``+preset=<name>`` applies a preset file
+    first, as Hydra does. Hydra's own ``hydra.*`` keys are not part of it.
     """
     cfg = OmegaConf.structured(SherpaConfig)
     OmegaConf.set_struct(cfg, True)
+    overrides = list(overrides)
+    for o in [o for o in overrides if o.startswith("+preset=")]:
+        cfg = OmegaConf.merge(cfg, load_preset(o.split("=", 1)[1]))
+        overrides.remove(o)
     if overrides:
-        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(overrides))
     get_method(cfg.method)
     return cfg
+
+
+def with_schema_defaults(stored: DictConfig | dict) -> DictConfig:
+    """A stored run config with every field added to the schema since it was written at its
+    default (so runs written before a new option still resume, evaluate and record; keys the
+    schema no longer has are kept as they are).
+
+    Examples:
+        >>> with_schema_defaults({"method": "herpa", "network": {"hidden": [8]}}).value.mc_bound
+        'off'
+    """
+    base = OmegaConf.create(OmegaConf.to_container(OmegaConf.structured(SherpaConfig)))
+    stored = OmegaConf.to_container(stored) if isinstance(stored, DictConfig) else stored
+    return OmegaConf.merge(base, OmegaConf.create(stored))
 
 
 def check_ranges(cfg: DictConfig, schema: type = None, prefix: str = "") -> None:
@@ -336,4 +394,5 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError("collector.total_frames must be >= collector.frames_per_batch.")
     if method.learns:
         method.check(cfg)
+        check_levers(cfg, method, split=method.replay is split_replay)
 

@@ -110,8 +110,10 @@ def make_qvalue(
     obs_key=POLICY_OBS_KEY,
     device: str | torch.device = "cpu",
     obs_norm: bool = False,
+    layer_norm: bool = False,
 ) -> ValueOperator:
-    """A Q(s, a) network over ``obs_key`` and ``"action"`` (optionally normalising ``obs_key``).
+    """A Q(s, a) network over ``obs_key`` and ``"action"`` (optionally normalising ``obs_key``;
+    ``layer_norm``: a LayerNorm between each hidden layer and its activation, as RLPD's critics).
 
     Examples:
         >>> from torchrl_sherpa.envs import make_env
@@ -128,6 +130,8 @@ def make_qvalue(
         num_cells=list(hidden),
         activation_class=_activation(activation),
         device=device,
+        norm_class=nn.LayerNorm if layer_norm else None,
+        norm_kwargs=[{"normalized_shape": int(h)} for h in hidden] if layer_norm else None,
     )
     if obs_norm:
         net = NormalizedQNet(RunningNorm(obs_dim).to(device), net)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import os
 import signal
 import threading
 import time
@@ -42,7 +43,9 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
     :class:`NonFiniteLossError` naming the term and the update count (``on_nonfinite="raise"``),
     or the batch is skipped and counted in :attr:`skipped` (``on_nonfinite="skip"``).
     ``delayed_terms`` (``{"loss_actor": 2}`` for TD3) keeps a term out of the gradient except
-    on every k-th update; it is still computed and logged.
+    on every k-th update; it is still computed and logged. ``autocast`` (``torch.bfloat16``)
+    computes the loss forward under :func:`torch.autocast` on ``device_type`` (``optim.autocast``;
+    the backward pass follows the forward's dtypes, the parameters and Adam stay float32).
 
     Examples:
         >>> stepper = GuardedOptimizationStepper("skip", {"loss_actor": 2})
@@ -51,8 +54,10 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
     """
 
     def __init__(self, on_nonfinite: str = "raise", delayed_terms: dict[str, int] | None = None,
-                 max_skipped: float = 0.5, window: int = 100) -> None:
+                 max_skipped: float = 0.5, window: int = 100, autocast: torch.dtype | None = None,
+                 device_type: str = "cpu") -> None:
         super().__init__()
+        self.autocast, self.device_type = autocast, str(device_type)
         if on_nonfinite not in ("raise", "skip"):
             raise ValueError(f"on_nonfinite must be 'raise' or 'skip', got {on_nonfinite!r}.")
         if not 0.0 <= float(max_skipped) <= 1.0 or int(window) < 1:
@@ -67,14 +72,18 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         self.updates = 0
 
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
-        losses = trainer.compute_loss(sub_batch)
+        if self.autocast is None:
+            losses = trainer.compute_loss(sub_batch)
+        else:
+            with torch.autocast(self.device_type, dtype=self.autocast):
+                losses = trainer.compute_loss(sub_batch)
         # a delayed term (TD3's actor) enters the gradient on every k-th update only
         terms = {
             k: v
             for k, v in losses.items()
             if k.startswith("loss") and self.updates % self.delayed_terms.get(k, 1) == 0
         }
-        total = sum(terms.values())
+        total = sum(v.float() for v in terms.values())
         finite = bool(torch.isfinite(total))
         self._recent.append(not finite)
         if not finite:
@@ -121,7 +130,7 @@ class EvalHook:
     Examples:
         >>> hook = EvalHook(env=None, actor=None, every_frames=500, episodes=20, max_steps=50, stop_at=0.9)
         >>> hook.state_dict()
-        {'curve': [], 'next_eval': 0, 'stopped_at': None}
+        {'curve': [], 'next_eval': 0, 'stopped_at': None, 'loads': []}
     """
 
     def __init__(
@@ -150,12 +159,15 @@ class EvalHook:
         self.callbacks: list[Callable[[int, float], None]] = []  # after each evaluation (VideoHook)
         self.stop_at = None if stop_at is None else float(stop_at)
         self.stopped_at: int | None = None  # frames of the evaluation that reached stop_at
+        self.loads: list[float] = []  # the 1-minute load average at each evaluation
 
     def evaluate(self, frames: int) -> float:
         t0 = time.perf_counter()
         success = evaluate(self.env, self.actor, self.episodes, self.max_steps, ExplorationType.DETERMINISTIC).success
         self.seconds += time.perf_counter() - t0
         self.curve.append((int(frames), success))
+        if hasattr(os, "getloadavg"):  # how many processes shared the cores: the wall time's context
+            self.loads.append(round(os.getloadavg()[0], 2))
         if self.logger is not None:
             self.logger.log_scalar("eval/success", success, step=int(frames))
         trainer = self.trainer
@@ -190,12 +202,14 @@ class EvalHook:
         trainer.register_module(name, self)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"curve": list(self.curve), "next_eval": self.next_eval, "stopped_at": self.stopped_at}
+        return {"curve": list(self.curve), "next_eval": self.next_eval, "stopped_at": self.stopped_at,
+                "loads": list(self.loads)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.curve = [tuple(x) for x in state["curve"]]
         self.next_eval = int(state["next_eval"])
         self.stopped_at = state.get("stopped_at")
+        self.loads = list(state.get("loads", []))
 
 
 class GracefulStop:

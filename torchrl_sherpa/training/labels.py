@@ -1,7 +1,8 @@
 """Run labels and heuristic ids: the one grammar that run directories, sweeps and reports share.
 
 A run's **label** is its method, then ``+pr`` with phase rewards, then ``-seg<n>`` for a relay
-with other than two segments (methods that have segments only). Its **heuristic id** is the
+with other than two segments (methods that have segments only), then ``@<preset>`` for a run of
+a preset (``+preset=<name>``, ``recipes/config/preset/``: options beyond the paper). Its **heuristic id** is the
 heuristic variant (``superior``, ``inferior``) or, for user code (``heuristic.source=``),
 ``user-<ClassName>-<8 hex digits of the source's hash>``. The run directory is
 ``runs/<task>/<label>/<heuristic id>/seed<seed>``.
@@ -9,8 +10,10 @@ heuristic variant (``superior``, ``inferior``) or, for user code (``heuristic.so
 Examples:
     >>> run_label("sherpa", True, 2), run_label("sherpa", False, 5), run_label("sac_her", True)
     ('sherpa+pr', 'sherpa-seg5', 'sac_her+pr')
+    >>> run_label("sherpa", False, 2, preset="fast")
+    'sherpa@fast'
     >>> parse_method_label("sherpa+pr-seg5")
-    {'method': 'sherpa', 'phase_reward': True, 'num_segments': 5}
+    {'method': 'sherpa', 'phase_reward': True, 'num_segments': 5, 'preset': None}
     >>> split_segments("sherpa+pr-seg3"), split_segments("herpa")
     (('sherpa+pr', 3), ('herpa', 2))
     >>> heuristic_id("inferior"), heuristic_id("superior", "torchrl_sherpa.heuristics:ReachHeuristic")
@@ -29,24 +32,25 @@ from omegaconf import OmegaConf
 from torchrl_sherpa.training.methods import METHODS, method_names
 
 __all__ = [
-    "DEFAULT_SEGMENTS", "LabelError", "heuristic_id", "parse_method_label", "register_resolvers", "run_label",
+    "DEFAULT_SEGMENTS", "LabelError", "config_label", "heuristic_id", "parse_method_label", "register_resolvers", "run_label",
     "split_segments",
 ]
 
 DEFAULT_SEGMENTS = 2
-_LABEL = re.compile(r"^(?P<method>[a-z][a-z0-9_]*)(?P<pr>\+pr)?(?:-seg(?P<n>[0-9]+))?$")
-_SEG = re.compile(r"^(?P<base>.+)-seg(?P<n>[0-9]+)$")
+_LABEL = re.compile(r"^(?P<method>[a-z][a-z0-9_]*)(?P<pr>\+pr)?(?:-seg(?P<n>[0-9]+))?(?:@(?P<preset>[a-z][a-z0-9_]*))?$")
+_SEG = re.compile(r"^(?P<base>.+)-seg(?P<n>[0-9]+)(?P<preset>@[a-z][a-z0-9_]*)?$")
 
 
 class LabelError(ValueError):
     """A method label that names no run; the message names the fix."""
 
 
-def run_label(method: str, phase_reward: bool = False, num_segments: int = DEFAULT_SEGMENTS) -> str:
+def run_label(method: str, phase_reward: bool = False, num_segments: int = DEFAULT_SEGMENTS,
+              preset: str | None = None) -> str:
     """The name a run's method goes by in run directories and reports (see the module doc).
 
     A method that takes no phase rewards (the heuristic: it does not learn) never gets ``+pr``;
-    only a method with segments (SHERPA) gets ``-seg<n>``.
+    only a method with segments (SHERPA) gets ``-seg<n>``; a preset adds ``@<preset>``.
     """
     spec = METHODS.get(str(method))
     label = str(method)
@@ -54,7 +58,14 @@ def run_label(method: str, phase_reward: bool = False, num_segments: int = DEFAU
         label += "+pr"
     if spec is not None and spec.segments and int(num_segments) != DEFAULT_SEGMENTS:
         label += f"-seg{int(num_segments)}"
+    if preset is not None and str(preset).lower() not in ("", "none", "null"):
+        label += f"@{preset}"
     return label
+
+
+def config_label(cfg) -> str:
+    """:func:`run_label` of a run config (its method, phase rewards, segments and preset)."""
+    return run_label(cfg.method, bool(cfg.get("phase_reward", False)), cfg.relay.num_segments, cfg.get("preset"))
 
 
 def parse_method_label(label: str, known: Sequence[str] | None = None) -> dict:
@@ -72,11 +83,12 @@ def parse_method_label(label: str, known: Sequence[str] | None = None) -> dict:
         raise LabelError(
             f"Unknown method label {label!r}. A label is a method ({', '.join(known)}), then "
             "'+pr' for phase rewards, then '-seg<n>' for a SHERPA relay with n segments, "
-            "e.g. sherpa, sherpa+pr, sherpa-seg5, sherpa+pr-seg3."
+            "then '@<preset>' for a preset of recipes/config/preset/, "
+            "e.g. sherpa, sherpa+pr, sherpa-seg5, sherpa+pr-seg3, sherpa@fast."
         )
     parsed = {"method": m["method"], "phase_reward": bool(m["pr"]),
-              "num_segments": int(m["n"]) if m["n"] else DEFAULT_SEGMENTS}
-    canonical = run_label(parsed["method"], parsed["phase_reward"], parsed["num_segments"])
+              "num_segments": int(m["n"]) if m["n"] else DEFAULT_SEGMENTS, "preset": m["preset"]}
+    canonical = run_label(parsed["method"], parsed["phase_reward"], parsed["num_segments"], parsed["preset"])
     if canonical != label:
         raise LabelError(
             f"Method label {label!r} names the run {canonical!r} (segments exist only for sherpa, "
@@ -88,7 +100,7 @@ def parse_method_label(label: str, known: Sequence[str] | None = None) -> dict:
 def split_segments(label: str) -> tuple[str, int]:
     """``(label without -seg<n>, n)``; ``n`` is the default 2 when the label has none."""
     m = _SEG.match(str(label))
-    return (m["base"], int(m["n"])) if m else (str(label), DEFAULT_SEGMENTS)
+    return (m["base"] + (m["preset"] or ""), int(m["n"])) if m else (str(label), DEFAULT_SEGMENTS)
 
 
 def heuristic_id(variant: str, source: str | None = None) -> str:
@@ -111,7 +123,7 @@ def register_resolvers() -> None:
     ``${heuristic_id:variant,source}`` with OmegaConf (idempotent), for ``hydra.run.dir``."""
     if not OmegaConf.has_resolver("run_label"):
         OmegaConf.register_new_resolver(
-            "run_label", lambda m, pr, n: run_label(m, str(pr).lower() == "true", int(n))
+            "run_label", lambda m, pr, n, p=None: run_label(m, str(pr).lower() == "true", int(n), p)
         )
     if not OmegaConf.has_resolver("heuristic_id"):
         OmegaConf.register_new_resolver("heuristic_id", lambda v, s=None: heuristic_id(v, s))

@@ -77,7 +77,7 @@ def make_logger(
         try:
             import tensorboard  # noqa: F401
         except ImportError:
-            raise ImportError("logger.backend=tensorboard needs the tensorboard package: pip install tensorboard "
+            raise ImportError('logger.backend=tensorboard needs the tensorboard package: pip install -e ".[tensorboard]" '
                               "(or use logger.backend=csv or wandb).") from None
         return TensorboardLogger(exp_name=exp_name, log_dir=run_dir)
     if backend == "wandb":

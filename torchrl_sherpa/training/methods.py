@@ -42,13 +42,9 @@ from torchrl_sherpa.her import HERReplay
 from torchrl_sherpa.objectives import ImitationRegularizedLoss
 from torchrl_sherpa.relay import RelayPolicy, StepwiseInjectionPolicy
 from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
-from torchrl_sherpa.training.factories import (
-    make_qvalue,
-    make_sac_actor,
-    make_sac_loss,
-    make_td3_actor,
-    make_td3_exploration,
-    make_td3_loss,
+from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_td3_actor, make_td3_exploration, make_td3_loss
+from torchrl_sherpa.training.levers import (
+    make_sac_family_loss, mc_bound_episode_fn, mc_bound_keys, measure_switch_horizon,
 )
 
 __all__ = [
@@ -130,11 +126,14 @@ def actor_policy(ctx: BuildContext, actor, explore):
 
 
 def relay_policy(ctx: BuildContext, actor, explore):
-    """SHERPA's relay (eq. 4): ``relay.num_segments`` contiguous segments per episode."""
-    return RelayPolicy(
-        explore, ctx.heuristic, num_segments=ctx.cfg.relay.num_segments, max_episode_steps=ctx.max_steps,
-        generator=ctx.generator,
-    )
+    """SHERPA's relay (eq. 4): ``relay.num_segments`` contiguous segments per episode
+    (switch points within ``relay.switch_horizon``, :mod:`~torchrl_sherpa.training.levers`)."""
+    r = ctx.cfg.relay
+    horizon = r.switch_horizon
+    if horizon == "auto":
+        horizon = measure_switch_horizon(ctx.env, ctx.heuristic, r.horizon_episodes, ctx.max_steps, r.num_segments)
+    return RelayPolicy(explore, ctx.heuristic, num_segments=r.num_segments, max_episode_steps=ctx.max_steps,
+                       switch_horizon=horizon, generator=ctx.generator)
 
 
 def stepwise_policy(ctx: BuildContext, actor, explore):
@@ -160,7 +159,8 @@ def split_replay(ctx: BuildContext, base_loss: LossModule) -> SourceSplitReplayB
     d_h, d_rl = make_source_buffers(cfg.replay_buffer.size, generator=ctx.rb_generator)
     return SourceSplitReplayBuffer(
         d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts,
-        keys=list(base_loss.in_keys) if cfg.replay_buffer.store == "loss" else None,
+        keys=[*base_loss.in_keys, *mc_bound_keys(cfg)] if cfg.replay_buffer.store == "loss" else None,
+        episode_fn=mc_bound_episode_fn(cfg),
     )
 
 
@@ -336,7 +336,7 @@ def make_actor_and_losses(
     """
     method = get_method(cfg.method)
     hidden, act, obs_norm = tuple(cfg.network.hidden), cfg.network.activation, bool(cfg.network.obs_norm)
-    qvalue = make_qvalue(env, hidden, act, device=device, obs_norm=obs_norm)
+    qvalue = make_qvalue(env, hidden, act, device=device, obs_norm=obs_norm, layer_norm=cfg.network.critic_layer_norm)
     td3 = method.agent_kind(cfg) == "td3"
     actor = (make_td3_actor if td3 else make_sac_actor)(env, hidden, act, device=device, obs_norm=obs_norm)
     norm_frames = fit_norms([actor, qvalue], method.norm_heuristic_share) if fit_norms is not None else 0
@@ -345,7 +345,7 @@ def make_actor_and_losses(
             actor, qvalue, env, gamma=cfg.optim.gamma, policy_noise=cfg.td3.policy_noise, noise_clip=cfg.td3.noise_clip
         )
     else:
-        base_loss = make_sac_loss(actor, qvalue, gamma=cfg.optim.gamma, alpha_init=cfg.optim.alpha_init)
+        base_loss = make_sac_family_loss(cfg, actor, qvalue)  # SAC, or REDQ's ensemble; MC bound
     loss = base_loss if method.wrap_loss is None else method.wrap_loss(cfg, base_loss, actor)
     return actor, base_loss, loss, norm_frames
 

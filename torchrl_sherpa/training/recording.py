@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from torchrl_sherpa.envs import task_spec
-from torchrl_sherpa.training.labels import run_label
+from torchrl_sherpa.training.labels import config_label
 from torchrl_sherpa.training.methods import get_method
 from torchrl_sherpa.training.run_eval import load_actor
 from torchrl_sherpa.training.rundir import RunDir
@@ -63,7 +63,7 @@ def record_run(
         pi_h = task_heuristic(cfg)
         learns = get_method(cfg.method).learns
         actor, frames_trained = load_actor(rundir.path, env, cfg.device) if learns else (None, 0)
-        label = run_label(cfg.method, bool(cfg.get("phase_reward", False)), cfg.relay.num_segments)
+        label = config_label(cfg)
         players = ([] if actor is None else [("actor", actor)]) + (
             [("heuristic", pi_h)] if heuristic != "none" or actor is None else [])
         clips: dict[str, list[np.ndarray]] = {name: [] for name, _ in players}

@@ -105,9 +105,11 @@ def resume_config(stored: dict | DictConfig, cfg: DictConfig, overrides: Sequenc
         >>> cfg.collector.total_frames, cfg.resume
         (200, 'r')
     """
+    from torchrl_sherpa.training.config import with_schema_defaults
     from torchrl_sherpa.training.rundir import config_changes
 
-    base = OmegaConf.create(OmegaConf.to_container(stored) if isinstance(stored, DictConfig) else stored)
+    # fields added since the run was written take their defaults (known_only below skips them)
+    base = with_schema_defaults(stored)
     keys = None if overrides is None else override_keys(overrides)
     missing = object()
     if keys is None or any(OmegaConf.select(cfg, k, default=missing) is missing for k in keys):

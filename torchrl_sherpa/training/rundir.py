@@ -105,10 +105,13 @@ class RunDir:
 
     # -- config ---------------------------------------------------------------------------------
     def read_config(self) -> DictConfig:
-        """The run's config as it started (``config.yaml``)."""
+        """The run's config as it started (``config.yaml``; fields added to the schema since, at
+        their defaults: :func:`~torchrl_sherpa.training.config.with_schema_defaults`)."""
+        from torchrl_sherpa.training.config import with_schema_defaults  # config -> methods -> ... is heavier
+
         if not self.config_path.is_file():
             raise FileNotFoundError(f"{self.path} is not a run directory (no config.yaml).")
-        return OmegaConf.load(self.config_path)
+        return with_schema_defaults(OmegaConf.load(self.config_path))
 
     def write_config(self, cfg: DictConfig, fresh: bool = False) -> Path:
         """Writes ``config.yaml`` at a run's start (``fresh``: nothing trained yet, so an older

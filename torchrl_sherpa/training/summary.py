@@ -51,6 +51,9 @@ class RunSummary:
     wall_time_s: float = 0.0
     eval_time_s: float = 0.0
     checkpoint_time_s: float = 0.0
+    #: the mean 1-minute load average at the evaluations (≈ busy processes: runs sharing the cores)
+    load_avg: float | None = None
+    host_cpus: int = 0
     run_dir: str = ""
 
     @classmethod

@@ -34,6 +34,7 @@ from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.normalization import fit_obs_norm
 from torchrl_sherpa.rewards import PhaseReward
 from torchrl_sherpa.training.config import SherpaConfig, resolve_device, validate_config
+from torchrl_sherpa.training.levers import autocast_dtype
 from torchrl_sherpa.training.factories import (
     make_collector,
     make_logger,
@@ -50,7 +51,7 @@ from torchrl_sherpa.training.hooks import (
     NonFiniteLossError,
     ScheduleStep,
 )
-from torchrl_sherpa.training.labels import heuristic_id, run_label
+from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.observers import TrainMetrics, VideoHook
 from torchrl_sherpa.training.methods import BuildContext, build_method, get_method
 from torchrl_sherpa.training.resume import resume_config, resume_point, resume_target
@@ -166,8 +167,8 @@ def build_run(
         init_timeout=cfg.logger.init_timeout, group=cfg.logger.group or f"{cfg.env.task}/{ident['label']}",
         tags=[*cfg.logger.tags, cfg.env.task, ident["label"], ident["variant"]], job_type=cfg.logger.job_type,
     )
-    stepper = GuardedOptimizationStepper(cfg.optim.on_nonfinite, parts.delayed_terms,
-                                         cfg.optim.max_skipped, cfg.optim.skip_window)
+    stepper = GuardedOptimizationStepper(cfg.optim.on_nonfinite, parts.delayed_terms, cfg.optim.max_skipped,
+                                         cfg.optim.skip_window, autocast_dtype(cfg), device.type)
     trainer = Trainer(
         collector=collector, total_frames=cfg.collector.total_frames, frame_skip=1,
         optim_steps_per_batch=max(1, int(round(cfg.collector.frames_per_batch * cfg.optim.utd_ratio))),
@@ -236,7 +237,7 @@ def _identity(cfg: DictConfig) -> dict[str, Any]:
     """The summary fields that name the run (task, method, label, heuristic, segments, seed)."""
     return {
         "task": cfg.env.task, "method": cfg.method,
-        "label": run_label(cfg.method, bool(cfg.phase_reward), cfg.relay.num_segments),
+        "label": config_label(cfg),
         "variant": heuristic_id(cfg.heuristic.variant, cfg.heuristic.get("source")),
         "heuristic_source": cfg.heuristic.get("source"), "seed": int(cfg.seed),
     }
@@ -304,6 +305,10 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, overrides: Sequence[str] 
         return _run(cfg, rundir, ckpt_path, head or {}).to_dict()
 
 
+def _mean(xs: list[float]) -> float | None:
+    return round(sum(xs) / len(xs), 2) if xs else None
+
+
 def _fresh_start(cfg: DictConfig, rundir: RunDir) -> None:
     """A start without ``resume`` in a directory that holds a run's checkpoints: refused, unless
     ``force=true`` (which removes them), so that no trained state is lost by accident."""
@@ -359,7 +364,7 @@ def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) ->
         norm_frames=run.extras["norm_frames"], resumed_from=None if ckpt_path is None else str(ckpt_path),
         updates=run.stepper.updates, skipped_updates=run.stepper.skipped, buffer_sizes=run.replay.sizes(),
         wall_time_s=before + time.perf_counter() - t0, eval_time_s=run.eval_hook.seconds,
-        checkpoint_time_s=ckpt.seconds,
+        checkpoint_time_s=ckpt.seconds, load_avg=_mean(run.eval_hook.loads), host_cpus=os.cpu_count() or 0,
     )
     rundir.write_summary(summary)
     if run.logger is not None:

@@ -1,0 +1,7 @@
+# @package _global_
+# Lever 4, handover coverage (a departure from the paper): draw the relay's switch point from
+# U(1, h-1) with h the heuristic's median steps to success, measured on relay.horizon_episodes
+# episodes before training, instead of U(1, l-1). Every heuristic-first episode then hands over.
+preset: horizon
+relay:
+  switch_horizon: auto

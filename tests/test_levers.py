@@ -1,0 +1,268 @@
+"""Options beyond the paper ("learn faster"): each computes what it says, is off by default, and
+``method=sherpa`` stays the paper's reading."""
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.objectives import REDQLoss, SACLoss
+from torchrl.objectives.value import TD0Estimator
+
+from mocks import ConstantPolicy, make_mock_env
+from torchrl_sherpa.envs import make_env
+from torchrl_sherpa.episodes import EpisodeStager
+from torchrl_sherpa.heuristics import make_heuristic
+from torchrl_sherpa.relay import ACTOR, HEURISTIC, RelayPolicy
+from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
+from torchrl_sherpa.returns import MC_RETURN_KEY, MCBoundTD0Estimator, SegmentReturns, add_mc_bound, segment_returns
+from torchrl_sherpa.screening import first_reach
+from torchrl_sherpa.sweep import method_label_yaml, parse_method_label
+from torchrl_sherpa.training import train
+from torchrl_sherpa.training.config import make_config, preset_names, validate_config
+from torchrl_sherpa.training.hooks import GuardedOptimizationStepper
+from torchrl_sherpa.training.labels import config_label, run_label, split_segments
+from torchrl_sherpa.training.levers import measure_switch_horizon
+from torchrl_sherpa.training.methods import make_actor_and_losses
+from torchrl_sherpa.training.factories import make_qvalue
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = str(ROOT / "recipes" / "config")
+TINY = [
+    "env.task=FetchReach-v4", "collector.total_frames=200", "collector.learning_starts=100",
+    "replay_buffer.batch_size=32", "replay_buffer.size=10000", "network.hidden=[32,32]",
+    "network.obs_norm_episodes=1", "eval.every_frames=100", "eval.episodes=2", "eval.num_envs=2",
+    "eval.heuristic_baseline=false", "checkpoint.every_frames=100", "progress_bar=false",
+]
+
+
+# -- the paper's SHERPA is untouched ---------------------------------------------------------------
+
+def test_method_sherpa_defaults_are_the_papers_reading():
+    cfg = make_config(["method=sherpa"])
+    assert cfg.preset is None and config_label(cfg) == "sherpa"
+    assert cfg.relay.num_segments == 2 and cfg.relay.switch_horizon is None  # t_s ~ U(1, l-1)
+    assert cfg.value.mc_bound == "off" and cfg.optim.autocast == "off"
+    assert cfg.network.num_critics == 2 and not cfg.network.critic_layer_norm
+    assert cfg.optim.target_update == "auto" and cfg.optim.hard_update_interval == 128  # hard/128 for sherpa
+    assert cfg.replay_buffer.batch_size == 512 and cfg.optim.utd_ratio == 1.0 and not cfg.phase_reward
+    env = make_env("FetchReach-v4")
+    _, base, loss, _ = make_actor_and_losses(make_config(["network.hidden=[8]", "network.obs_norm=false"]), env)
+    assert type(base) is SACLoss and loss is base and base.num_qvalue_nets == 2
+    assert type(base.value_estimator) is TD0Estimator  # no bound on the target
+    assert not any(isinstance(m, torch.nn.LayerNorm) for m in base.qvalue_network.modules())
+
+
+# -- lever 4: the switch horizon -------------------------------------------------------------------
+
+def test_switch_horizon_draws_every_switch_point_below_h():
+    relay = RelayPolicy(ConstantPolicy(1.0), ConstantPolicy(-1.0), 2, max_episode_steps=50, switch_horizon=10,
+                        generator=torch.Generator().manual_seed(0))
+    env = make_mock_env(batch_size=(64,))
+    env.append_transform(relay.make_tensordict_primer())
+    td = env.rollout(50, relay, break_when_any_done=False)
+    switches = td["relay_switches"][:, 0, 0]
+    assert int(switches.min()) >= 1 and int(switches.max()) <= 9 and len(set(switches.tolist())) > 5
+    src = td["relay_source"][..., 0]
+    assert bool((src[:, 10:] == src[:, 10:11]).all())  # every episode has handed over by step 10
+    one = RelayPolicy(ConstantPolicy(1.0), ConstantPolicy(-1.0), 1, max_episode_steps=50, switch_horizon=10)
+    env1 = make_mock_env(batch_size=(8,))
+    env1.append_transform(one.make_tensordict_primer())
+    s1 = env1.rollout(50, one, break_when_any_done=False)["relay_source"][..., 0]
+    assert bool((s1 == s1[:, :1]).all())  # one segment: no switch at h
+
+
+@pytest.mark.parametrize("h", [1, 51, True, 2.5])
+def test_switch_horizon_out_of_range_is_refused(h):
+    with pytest.raises(ValueError, match="switch_horizon"):
+        RelayPolicy(ConstantPolicy(1.0), ConstantPolicy(-1.0), 2, max_episode_steps=50, switch_horizon=h)
+
+
+def test_auto_switch_horizon_is_the_heuristics_median_steps_to_success():
+    env = make_env("FetchReach-v4", num_envs=2, seed=0)
+    h = measure_switch_horizon(env, make_heuristic("FetchReach-v4"), 4, 50, 2)
+    assert 2 <= h < 50  # the Reach heuristic succeeds within a few steps
+    with pytest.raises(ValueError, match="succeeded in none"):
+        measure_switch_horizon(env, _still(), 2, 50, 2)
+    env.close()
+
+
+def _still():
+    from tensordict.nn import TensorDictModule
+
+    class Zero(torch.nn.Module):
+        def forward(self, obs):
+            return torch.zeros(*obs.shape[:-1], 4)
+
+    return TensorDictModule(Zero(), in_keys=["observation"], out_keys=["action"])
+
+
+# -- lever 1: the Monte-Carlo bound ----------------------------------------------------------------
+
+def test_segment_returns_by_hand():
+    g = 0.5
+    # two episodes in one row: [H, H, A | H(terminated)], floor -1 -> tail -2
+    r = torch.tensor([-1.0, 0.0, -1.0, 0.0])
+    done = torch.tensor([False, False, True, True])
+    term = torch.tensor([False, False, False, True])
+    src = torch.tensor([HEURISTIC, HEURISTIC, ACTOR, HEURISTIC])
+    out = segment_returns(r, done, term, src, g, reward_floor=-1.0)
+    # t1: 0 + g * tail (the segment ends at the switch) = -1; t0: -1 + g * -1 = -1.5
+    # t2: -1 + g * tail = -2 (truncated episode end); t3: terminated: 0
+    assert out.tolist() == [-1.5, -1.0, -2.0, 0.0]
+    with pytest.raises(ValueError, match="gamma"):
+        segment_returns(r, done, term, src, 1.0)
+
+
+def test_the_bounded_buffer_stores_whole_episodes_with_their_segment_returns():
+    fn = SegmentReturns(gamma=0.5, reward_floor=-1.0)
+    rb = SourceSplitReplayBuffer(*make_source_buffers(100), batch_size=4, episode_fn=fn)
+
+    def batch(src, done, reward):
+        n = len(src)
+        return TensorDict({"obs": torch.zeros(n, 1), "relay_source": torch.tensor(src).view(n, 1),
+                           "next": {"reward": torch.tensor(reward).view(n, 1), "done": torch.tensor(done).view(n, 1),
+                                    "terminated": torch.zeros(n, 1, dtype=torch.bool)}}, [n])
+
+    rb.extend(batch([1, 1], [False, False], [-1.0, -1.0]))
+    assert len(rb) == 0 and rb.pending_frames == 2  # the episode has not ended
+    rb.extend(batch([1, 0, 0], [False, False, True], [0.0, -1.0, -1.0]))
+    assert len(rb.heuristic_buffer) == 3 and len(rb.actor_buffer) == 2 and rb.pending_frames == 0
+    g_h = rb.heuristic_buffer[:3][MC_RETURN_KEY].flatten().tolist()
+    assert g_h == [-1.75, -1.5, -1.0]  # [-1, -1, 0] then the floor's tail -2 at the switch
+    assert all(math.isinf(x) and x < 0 for x in rb.actor_buffer[:2][MC_RETURN_KEY].flatten().tolist())
+
+
+def test_episode_stager_handles_batched_envs_and_masks():
+    stager = EpisodeStager()
+    done = torch.tensor([[False, True, False], [False, False, False]]).unsqueeze(-1)
+    td = TensorDict({"x": torch.arange(6).view(2, 3), "next": {"done": done}}, [2, 3])
+    out = stager.push(td)
+    assert [s["x"].tolist() for s in out] == [[0, 1]] and stager.pending_frames == 4 and stager.seen_frames == 6
+
+
+def test_the_bound_raises_a_sac_target_to_the_segment_return():
+    env = make_env("FetchReach-v4")
+    cfg = make_config(["network.hidden=[8]", "network.obs_norm=false", "value.mc_bound=heuristic", "optim.gamma=0.9"])
+    _, loss, _, _ = make_actor_and_losses(cfg, env)
+    assert isinstance(loss.value_estimator, MCBoundTD0Estimator) and float(loss.value_estimator.gamma) == pytest.approx(0.9)
+    td = env.rollout(4, break_when_any_done=False)
+    torch.manual_seed(0)  # the target samples the next action: the same draw for both
+    plain = loss._compute_target_v2(td.clone())
+    td.set(MC_RETURN_KEY, torch.tensor([[5.0], [float("-inf")], [5.0], [float("-inf")]]))
+    torch.manual_seed(0)
+    bounded = loss._compute_target_v2(td.clone())
+    assert torch.allclose(bounded[[0, 2]], torch.full((2,), 5.0)) and torch.allclose(bounded[[1, 3]], plain[[1, 3]])
+    out = loss(td)
+    assert torch.isfinite(out["loss_qvalue"])
+    with pytest.raises(TypeError, match="TD\\(0\\)"):
+        add_mc_bound(loss)  # already bounded: not a plain TD(0) estimator any more
+
+
+# -- lever 2: LayerNorm critics and REDQ's ensemble ------------------------------------------------
+
+def test_critic_layer_norm_and_the_redq_ensemble():
+    env = make_env("FetchReach-v4")
+    q = make_qvalue(env, (16, 8), layer_norm=True)
+    assert [m.normalized_shape for m in q.modules() if isinstance(m, torch.nn.LayerNorm)] == [(16,), (8,)]
+    cfg = make_config(["network.hidden=[16]", "network.obs_norm=false", "network.num_critics=5",
+                       "network.critic_layer_norm=true", "value.mc_bound=heuristic"])
+    _, loss, _, _ = make_actor_and_losses(cfg, env)
+    assert isinstance(loss, REDQLoss) and loss.num_qvalue_nets == 5 and loss.sub_sample_len == 2
+    assert isinstance(loss.value_estimator, MCBoundTD0Estimator)
+    assert loss.tensor_keys.sample_log_prob not in loss.in_keys  # REDQ samples what it needs
+    td = env.rollout(8, break_when_any_done=False)
+    out = loss(td)
+    total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+    total.backward()
+    assert torch.isfinite(total)
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (["network.num_critics=5", "network.critic_subset=5"], "network.critic_subset"),
+    (["method=td3_her", "network.num_critics=5"], "network.num_critics"),
+    (["value.mc_bound=sometimes"], "value.mc_bound"),
+    (["method=sac_her", "value.mc_bound=heuristic"], "value.mc_bound"),
+    (["method=herpa", "relay.switch_horizon=20"], "relay.switch_horizon"),
+    (["relay.switch_horizon=1"], "relay.switch_horizon"),
+    (["optim.autocast=fp8"], "optim.autocast"),
+    (["network.num_critics=1"], "network.num_critics"),
+])
+def test_bad_lever_values_are_refused_naming_the_field(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        validate_config(make_config(["env.task=FetchReach-v4", *overrides]))
+
+
+# -- lever 5: bf16 autocast ------------------------------------------------------------------------
+
+def test_autocast_runs_the_loss_forward_in_bfloat16():
+    seen = {}
+
+    class Trainer:
+        collected_frames = 0
+
+        def __init__(self):
+            self.w = torch.nn.Parameter(torch.ones(4, 4))
+            self.optimizer = torch.optim.SGD([self.w], lr=0.1)
+
+        def compute_loss(self, batch):
+            y = batch["x"] @ self.w
+            seen["dtype"] = y.dtype
+            return TensorDict({"loss_q": y.float().pow(2).mean()}, [])
+
+    trainer, batch = Trainer(), TensorDict({"x": torch.ones(2, 4)}, [2])
+    GuardedOptimizationStepper(autocast=torch.bfloat16).step(trainer, batch)
+    assert seen["dtype"] == torch.bfloat16 and trainer.w.dtype == torch.float32 and trainer.w.grad is None
+    assert float(trainer.w.detach()[0, 0]) != 1.0  # the update was applied
+    GuardedOptimizationStepper().step(trainer, batch)
+    assert seen["dtype"] == torch.float32
+
+
+# -- presets and labels ----------------------------------------------------------------------------
+
+def test_labels_carry_the_preset():
+    assert run_label("sherpa", True, 5, "fast") == "sherpa+pr-seg5@fast"
+    assert parse_method_label("sherpa+pr@horizon") == {"method": "sherpa", "phase_reward": True, "num_segments": 2,
+                                                       "preset": "horizon"}
+    assert split_segments("sherpa-seg5@fast") == ("sherpa@fast", 5)
+    assert "- /preset: fast" in method_label_yaml("sherpa@fast")
+    assert config_label(make_config(["+preset=horizon"])) == "sherpa@horizon"
+    with pytest.raises(ValueError, match="no such preset"):
+        make_config(["+preset=warp"])
+
+
+@pytest.mark.parametrize("name", preset_names())
+def test_every_preset_composes_in_hydra_as_in_make_config_and_is_valid(name):
+    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
+        cfg = compose("sherpa_sac", overrides=[f"+preset={name}", "env.task=PandaPush-v3"], return_hydra_config=True)
+    run_dir = OmegaConf.to_container(cfg.hydra.run, resolve=True)["dir"]
+    composed = OmegaConf.to_container(cfg)
+    del composed["hydra"]
+    assert composed == OmegaConf.to_container(make_config([f"+preset={name}", "env.task=PandaPush-v3"]))
+    assert cfg.preset == name and run_dir == f"runs/PandaPush-v3/sherpa@{name}/superior/seed0"
+    validate_config(cfg)
+    assert cfg.method == "sherpa"  # a preset changes options, never the method
+
+
+def test_fast_preset_exists():
+    assert "fast" in preset_names()
+
+
+# -- end to end ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("overrides", [
+    ["relay.switch_horizon=auto", "value.mc_bound=heuristic"],
+    ["network.num_critics=3", "network.critic_layer_norm=true", "optim.autocast=bf16", "replay_buffer.batch_size=16"],
+])
+def test_levers_run_end_to_end(tmp_path, overrides):
+    summary = train(make_config([*TINY, *overrides]), tmp_path)
+    assert summary["total_frames"] == 200 and summary["updates"] > 0
+    assert summary["load_avg"] is None or summary["load_avg"] >= 0
+
+
+def test_first_reach():
+    assert first_reach({"frames": [0, 10, 20], "success": [0.0, 0.9, 1.0]}, 0.9) == 10
+

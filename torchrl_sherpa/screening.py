@@ -1,0 +1,124 @@
+"""The levers table of ``recipes/report.py``: presets (``<label>@<preset>``) beside their base label.
+
+Per task and label, over seeds: the final actor's success on the run's own 500-episode
+evaluation (``recipes/eval_run.py ... heuristic=true``, the ``eval_*.json`` in the run directory
+with the most episodes at the run's last frame), the heuristic on the same episodes with the
+exact McNemar p-value (one seed), the in-run Max and AUC, the env steps to the first in-run
+evaluation at or above 90%, the wall minutes and the mean load average (how many processes
+shared the cores; the host's CPU count beside it).
+
+Examples:
+    >>> first_reach({"frames": [0, 2500, 5000], "success": [0.1, 0.95, 0.9]}, 0.9)
+    2500
+    >>> first_reach({"frames": [0, 2500], "success": [0.1, 0.5]}, 0.9) is None
+    True
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+__all__ = ["final_eval", "first_reach", "lever_table", "runs_in_progress"]
+
+_EVAL = re.compile(r"^eval_(?P<frames>[0-9]+)frames_(?P<episodes>[0-9]+)ep_seed(?P<seed>[0-9]+)\.json$")
+
+
+def first_reach(curve: dict, level: float) -> int | None:
+    """The frames of the first evaluation of ``curve`` at or above ``level`` (``None``: never)."""
+    for f, s in zip(curve.get("frames", []), curve.get("success", [])):
+        if float(s) >= level:
+            return int(f)
+    return None
+
+
+def final_eval(run: dict) -> dict | None:
+    """The run's ``eval_run`` result at its last frame with the most episodes, or ``None``."""
+    where = Path(run.get("run_dir") or Path(run.get("_path", "")).parent)
+    best, key = None, None
+    for p in where.glob("eval_*frames_*ep_seed*.json"):
+        m = _EVAL.match(p.name)
+        if m is None or int(m["frames"]) != int(run.get("total_frames") or -1):
+            continue
+        k = (int(m["episodes"]), -int(m["seed"]))
+        if key is None or k > key:
+            try:
+                best, key = json.loads(p.read_text()), k
+            except (OSError, ValueError):
+                continue
+    return best
+
+
+def _mean(vals: Sequence[float | None], digits: int, scale: float = 1.0) -> str:
+    vals = [v * scale for v in vals if v is not None]
+    if not vals:
+        return "–"
+    m = f"{np.mean(vals):.{digits}f}"
+    return m if len(vals) == 1 else f"{m} ± {np.std(vals, ddof=1):.{digits}f}"
+
+
+def _row(label: str, runs: list[dict]) -> list[str]:
+    evals = [final_eval(r) for r in runs]
+    actor = [e["success"] if e else None for e in evals]
+    heur = [e["heuristic"]["success"] if e and "heuristic" in e else None for e in evals]
+    episodes = sorted({e["episodes"] for e in evals if e})
+    pvals = [e["paired"]["mcnemar_p"] for e in evals if e and "paired" in e]
+    reach = [first_reach(r["eval_curve"], 0.9) for r in runs]
+    reached = [x for x in reach if x is not None]
+    reach_s = "not reached" if not reached else (
+        f"{int(np.mean(reached))}" + ("" if len(reached) == len(reach) else f" ({len(reached)}/{len(reach)} seeds)"))
+    loads = [r.get("load_avg") for r in runs]
+    cpus = sorted({int(r.get("host_cpus") or 0) for r in runs} - {0})
+    return [
+        label, str(len(runs)), _mean(actor, 1, 100.0), _mean(heur, 1, 100.0),
+        (f"{pvals[0]:.3g}" if len(pvals) == 1 else (f"{len(pvals)} seeds" if pvals else "–")),
+        "/".join(map(str, episodes)) or "–",
+        _mean([r.get("max_success") for r in runs], 1), _mean([r.get("auc") for r in runs], 1), reach_s,
+        _mean([r.get("wall_time_s") for r in runs], 0, 1 / 60), _mean(loads, 1) + (f" / {cpus[0]}" if cpus else ""),
+        _mean([r.get("total_frames") for r in runs], 0),
+    ]
+
+
+HEADER = ["label", "seeds", "final actor %", "heuristic % (same episodes)", "McNemar p", "episodes",
+          "in-run Max %", "AUC %", "frames to 90% in-run", "wall min", "load / CPUs", "frames"]
+
+
+def lever_table(cells: dict[tuple[str, str, str], Any], variant: str = "superior"):
+    """``(header, rows)`` of every task that has preset runs, with their base labels; ``None`` if none."""
+    rows = []
+    for task in sorted({t for (t, lab, v) in cells if "@" in lab and v == variant}):
+        presets = sorted(lab for (t, lab, v) in cells if t == task and v == variant and "@" in lab)
+        bases = sorted({lab.split("@", 1)[0] for lab in presets} & {lab for (t, lab, v) in cells
+                                                                    if t == task and v == variant})
+        for lab in bases + presets:
+            rows.append([task, *_row(lab, cells[(task, lab, variant)].runs)])
+    return (["task", *HEADER], rows) if rows else None
+
+
+def runs_in_progress(root: str | Path) -> list[list[str]]:
+    """``[task, label, heuristic, seed, frames of the last checkpoint, run dir]`` of every run
+    under ``root`` that has a config and checkpoints but no ``summary.json`` (stopped or still
+    running: resume it with ``resume=<run dir>``)."""
+    from omegaconf import OmegaConf
+
+    from torchrl_sherpa.training.config import with_schema_defaults
+    from torchrl_sherpa.training.labels import config_label, heuristic_id
+
+    rows = []
+    for cfg_path in sorted(Path(root).rglob("config.yaml")):
+        d = cfg_path.parent
+        ckpts = sorted(d.glob("checkpoints/ckpt_*"))
+        if (d / "summary.json").is_file() or not ckpts:
+            continue
+        try:
+            cfg = with_schema_defaults(OmegaConf.load(cfg_path))
+            frames = max(int(p.name.split("_")[-1]) for p in ckpts)
+        except (ValueError, OSError):
+            continue
+        rows.append([cfg.env.task, config_label(cfg), heuristic_id(cfg.heuristic.variant, cfg.heuristic.get("source")),
+                     str(cfg.seed), f"{frames} of {cfg.collector.total_frames}", str(d)])
+    return rows

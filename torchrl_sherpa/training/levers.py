@@ -1,0 +1,151 @@
+"""Options beyond the paper (issue "learn faster"), each off by default and each one config field.
+
+================================ ============================================================
+field                            what it changes
+================================ ============================================================
+``relay.switch_horizon``         draw ``t_s`` from ``U(1, h-1)``: ``null`` (paper, ``h = l``), an
+                                 int, or ``auto`` (the heuristic's median steps to success,
+                                 measured on ``relay.horizon_episodes`` episodes before training)
+``value.mc_bound``               ``off`` | ``heuristic`` | ``all``: TD targets of those rows
+                                 bounded below by their segment's own return
+                                 (:mod:`torchrl_sherpa.returns`)
+``network.critic_layer_norm``    LayerNorm after every hidden layer of the critics (RLPD)
+``network.num_critics``          critics in the ensemble; above 2 the loss is TorchRL's
+                                 ``REDQLoss``: the target takes the min over a random subset of
+                                 ``network.critic_subset`` critics, the actor their mean (REDQ/RLPD)
+``optim.autocast``               ``bf16``: the loss forward under ``torch.autocast``
+``replay_buffer.batch_size``,    (existing fields) cheaper or more updates per env step
+``optim.utd_ratio``
+================================ ============================================================
+
+Presets (``recipes/config/preset/<name>.yaml``, ``+preset=<name>``) set several at once and put
+``@<name>`` into the run label, so a lever's runs never share a directory with the paper's.
+``method=sherpa`` with no preset is the paper's reading (``tests/test_levers.py`` pins it).
+
+Examples:
+    >>> from torchrl_sherpa.training.config import make_config
+    >>> uses_redq(make_config(["network.num_critics=10"])), uses_redq(make_config([]))
+    (True, False)
+"""
+
+from __future__ import annotations
+
+import logging
+import statistics
+
+import torch
+from omegaconf import DictConfig
+from torchrl.envs import EnvBase
+from torchrl.objectives import LossModule, REDQLoss
+from torchrl.envs.utils import ExplorationType
+
+from torchrl_sherpa.relay import ACTOR, HEURISTIC
+from torchrl_sherpa.returns import MC_RETURN_KEY, SegmentReturns, add_mc_bound
+from torchrl_sherpa.training.factories import make_sac_loss
+
+__all__ = [
+    "AUTOCAST_DTYPES", "MC_BOUND_SOURCES", "autocast_dtype", "check_levers", "make_sac_family_loss",
+    "mc_bound_episode_fn", "mc_bound_keys", "measure_switch_horizon", "uses_redq",
+]
+
+log = logging.getLogger(__name__)
+
+#: ``value.mc_bound`` -> the sources whose targets are bounded
+MC_BOUND_SOURCES = {"off": (), "heuristic": (HEURISTIC,), "all": (HEURISTIC, ACTOR)}
+#: ``optim.autocast`` -> dtype
+AUTOCAST_DTYPES = {"off": None, "bf16": torch.bfloat16}
+
+
+def uses_redq(cfg: DictConfig) -> bool:
+    """Whether the critic ensemble is larger than SAC's twin (the loss is then ``REDQLoss``)."""
+    return int(cfg.network.num_critics) > 2
+
+
+def autocast_dtype(cfg: DictConfig) -> torch.dtype | None:
+    return AUTOCAST_DTYPES[str(cfg.optim.autocast)]
+
+
+def check_levers(cfg: DictConfig, method, split: bool) -> None:
+    """The checks of the options above, naming the field (called by ``validate_config``;
+    ``split``: whether ``method`` fills the D_H/D_RL split buffers)."""
+    for name, value, allowed in (
+        ("value.mc_bound", cfg.value.mc_bound, tuple(MC_BOUND_SOURCES)),
+        ("optim.autocast", cfg.optim.autocast, tuple(AUTOCAST_DTYPES)),
+    ):
+        if str(value) not in allowed:
+            raise ValueError(f"{name}={value!r}: use one of {', '.join(allowed)}.")
+    h = cfg.relay.switch_horizon
+    if h is not None and h != "auto":
+        if isinstance(h, bool) or not isinstance(h, int) or not max(2, cfg.relay.num_segments) <= h:
+            raise ValueError(f"relay.switch_horizon={h!r}: use null (the episode length, the paper), auto, "
+                             f"or an integer >= max(2, relay.num_segments={cfg.relay.num_segments}).")
+        if h is not None and not method.segments:
+            raise ValueError(f"relay.switch_horizon={h!r} applies to the relay of method=sherpa, not {method.name}.")
+    if h == "auto" and not method.segments:
+        raise ValueError(f"relay.switch_horizon=auto applies to the relay of method=sherpa, not {method.name}.")
+    if cfg.value.mc_bound != "off":
+        if not split or method.agent_kind(cfg) != "sac":
+            raise ValueError(f"value.mc_bound={cfg.value.mc_bound!r} needs a SAC method with the D_H/D_RL split "
+                             f"(sherpa, herpa); {method.name} relabels goals or trains TD3, where a stored return "
+                             "no longer matches the target's reward.")
+        if not 0.0 <= cfg.optim.gamma < 1.0:
+            raise ValueError(f"value.mc_bound needs optim.gamma < 1 (its tail is reward_floor / (1 - gamma)); got {cfg.optim.gamma}.")
+    if uses_redq(cfg) and method.agent_kind(cfg) != "sac":
+        raise ValueError(f"network.num_critics={cfg.network.num_critics} (REDQ) needs a SAC method; {method.name} "
+                         "trains TD3. Use network.num_critics=2.")
+    if uses_redq(cfg) and not 1 <= cfg.network.critic_subset < cfg.network.num_critics:
+        raise ValueError(f"network.critic_subset={cfg.network.critic_subset} must be in [1, "
+                         f"network.num_critics - 1 = {cfg.network.num_critics - 1}].")
+
+
+def make_sac_family_loss(cfg: DictConfig, actor, qvalue) -> LossModule:
+    """SAC's loss (twin critics) or, with ``network.num_critics > 2``, TorchRL's ``REDQLoss``
+    (same l2 critic loss, learned α without REDQ's default clamp to [0.1, 10]); with
+    ``value.mc_bound`` its TD(0) target bounded (:func:`~torchrl_sherpa.returns.add_mc_bound`)."""
+    if uses_redq(cfg):
+        loss = REDQLoss(
+            actor_network=actor, qvalue_network=qvalue, num_qvalue_nets=int(cfg.network.num_critics),
+            sub_sample_len=int(cfg.network.critic_subset), loss_function="l2", alpha_init=cfg.optim.alpha_init,
+            min_alpha=1e-8, max_alpha=1e8, delay_qvalue=True,
+        )
+        loss.make_value_estimator(gamma=cfg.optim.gamma)
+        # REDQ samples the log-probabilities it needs; the stored data need not carry them
+        loss.in_keys = [k for k in loss.in_keys if k != loss.tensor_keys.sample_log_prob]
+    else:
+        loss = make_sac_loss(actor, qvalue, gamma=cfg.optim.gamma, alpha_init=cfg.optim.alpha_init)
+    if cfg.value.mc_bound != "off":
+        add_mc_bound(loss)
+    return loss
+
+
+def mc_bound_episode_fn(cfg: DictConfig) -> SegmentReturns | None:
+    """What the D_H/D_RL buffer runs on each finished episode under ``value.mc_bound``."""
+    if cfg.value.mc_bound == "off":
+        return None
+    return SegmentReturns(cfg.optim.gamma, cfg.value.reward_floor, MC_BOUND_SOURCES[cfg.value.mc_bound])
+
+
+def mc_bound_keys(cfg: DictConfig) -> list:
+    """The entries the replay must keep for the bound."""
+    return [MC_RETURN_KEY] if cfg.value.mc_bound != "off" else []
+
+
+def measure_switch_horizon(env: EnvBase, heuristic, episodes: int, max_steps: int, num_segments: int) -> int:
+    """``relay.switch_horizon=auto``: the heuristic's median steps to success over ``episodes``
+    episodes of ``env`` (its failures count as ``max_steps``), clipped to ``[max(2, n), max_steps]``.
+
+    Raises:
+        ValueError: when the heuristic succeeds in none of them (there is no handover point to aim at).
+    """
+    from torchrl_sherpa.evaluation import evaluate
+
+    ev = evaluate(env, heuristic, episodes, max_steps, ExplorationType.RANDOM)
+    steps = ev.outcomes["steps_to_success"].tolist()
+    if all(s < 0 for s in steps):
+        raise ValueError(f"relay.switch_horizon=auto: the heuristic succeeded in none of {len(steps)} episodes, "
+                         "so it has no steps to success to aim the handover at; set relay.switch_horizon to an integer.")
+    med = statistics.median(s if s >= 0 else max_steps for s in steps)
+    horizon = int(min(max(round(med), 2, num_segments), max_steps))
+    log.info("relay.switch_horizon=auto: %d (median steps to success of the heuristic over %d episodes)",
+             horizon, len(steps))
+    return horizon
