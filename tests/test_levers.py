@@ -162,6 +162,23 @@ def test_the_bound_raises_a_sac_target_to_the_segment_return():
         add_mc_bound(loss)  # already bounded: not a plain TD(0) estimator any more
 
 
+def test_split_relabel_copies_actor_rows_with_future_goals_and_task_rewards():
+    from torchrl_sherpa.training.levers import split_episode_fn
+
+    fn = split_episode_fn(make_config(["env.task=FetchReach-v4", "her.split_relabel=actor", "value.mc_bound=heuristic"]))
+    env = make_env("FetchReach-v4", seed=0)
+    seq = env.rollout(50, break_when_any_done=False)
+    seq.set("relay_source", (torch.arange(50) >= 20).long().view(50, 1))  # actor 20 steps, then the heuristic
+    out = fn(seq)
+    real, copies = out[:50], out[50:]
+    assert copies.shape[0] == 4 * 20 and bool(copies["her_relabelled"].all()) and not bool(real["her_relabelled"].any())
+    assert bool((copies["relay_source"] == ACTOR).all())
+    dist = (copies["next", "achieved_goal"] - copies["desired_goal"]).norm(dim=-1, keepdim=True)
+    assert torch.equal(copies["next", "reward"], -(dist > 0.05).float())  # FetchReach's own reward
+    assert bool(torch.isinf(copies["next", "mc_return"]).all())  # no bound on a relabelled copy
+    assert torch.allclose(copies["observation_goal"][:, -3:], copies["desired_goal"])
+
+
 # -- lever 2: LayerNorm critics and REDQ's ensemble ------------------------------------------------
 
 def test_critic_layer_norm_and_the_redq_ensemble():
@@ -190,6 +207,9 @@ def test_critic_layer_norm_and_the_redq_ensemble():
     (["relay.switch_horizon=1"], "relay.switch_horizon"),
     (["optim.autocast=fp8"], "optim.autocast"),
     (["network.num_critics=1"], "network.num_critics"),
+    (["her.split_relabel=yes"], "her.split_relabel"),
+    (["method=sac_her", "her.split_relabel=actor"], "her.split_relabel"),
+    (["her.split_relabel=actor", "her.strategy=final"], "her.split_relabel"),
 ])
 def test_bad_lever_values_are_refused_naming_the_field(overrides, match):
     with pytest.raises(ValueError, match=match):
@@ -256,10 +276,14 @@ def test_fast_preset_exists():
 @pytest.mark.parametrize("overrides", [
     ["relay.switch_horizon=auto", "value.mc_bound=heuristic"],
     ["network.num_critics=3", "network.critic_layer_norm=true", "optim.autocast=bf16", "replay_buffer.batch_size=16"],
+    ["her.split_relabel=actor", "value.mc_bound=all"],
 ])
 def test_levers_run_end_to_end(tmp_path, overrides):
     summary = train(make_config([*TINY, *overrides]), tmp_path)
     assert summary["total_frames"] == 200 and summary["updates"] > 0
+    if "her.split_relabel=actor" in overrides:  # D_RL holds 4 copies beside each real actor row
+        sizes = summary["buffer_sizes"]
+        assert sizes["d_rl"] >= 4 * (200 - sizes["d_h"] - 50) // 2
     assert summary["load_avg"] is None or summary["load_avg"] >= 0
 
 

@@ -264,3 +264,89 @@ class HERReplay:
         self.buffer.load_state_dict(state_dict["buffer"])
         self.routed_frames = int(state_dict["routed_frames"])
         self._stager.reset()
+
+
+class StoredFutureGoals:
+    """Hindsight relabelling at storage time, for the D_H/D_RL split (``her.split_relabel``).
+
+    Called on each finished episode (an :class:`~torchrl_sherpa.episodes.EpisodeStager`'s
+    output, one env's whole episodes in time order), it returns the episode plus ``k`` copies of
+    each row whose source is in ``sources``, each with the goal replaced by an achieved goal of a
+    uniformly drawn later step of the same episode (HER's "future"), the reward recomputed by
+    ``reward_fn`` (phase rewards kept), the flat policy input rebuilt and ``"her_relabelled"`` set.
+    Copies keep their row's ``relay_source``, so the split stays exact. ``k = 4`` is HER's
+    ``her_ratio = 0.8``. Copies carry no Monte-Carlo bound (``-inf``, when the key exists).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> def rew(td):
+        ...     d = (td["next", "achieved_goal"] - td["desired_goal"]).norm(dim=-1, keepdim=True)
+        ...     return -(d > 0.05).float()
+        >>> ag = torch.tensor([[0.0], [1.0], [2.0]])
+        >>> seq = TensorDict({"observation": torch.zeros(3, 1), "desired_goal": torch.full((3, 1), 9.0),
+        ...     "observation_goal": torch.zeros(3, 2), "relay_source": torch.tensor([[0], [1], [0]]),
+        ...     "next": {"observation": torch.zeros(3, 1), "desired_goal": torch.full((3, 1), 9.0),
+        ...              "observation_goal": torch.zeros(3, 2), "achieved_goal": ag, "reward": -torch.ones(3, 1),
+        ...              "done": torch.tensor([[False], [False], [True]])}}, [3])
+        >>> out = StoredFutureGoals(rew, k=2, generator=torch.Generator().manual_seed(0))(seq)
+        >>> out.shape, int(out["her_relabelled"].sum())  # 2 actor rows x 2 copies
+        (torch.Size([7]), 4)
+        >>> r = out["her_relabelled"].squeeze(-1)
+        >>> bool((out["observation_goal"][r, 1:] == out["desired_goal"][r]).all())
+        True
+        >>> bool((out["desired_goal"][r] <= 2).all())  # goals achieved later in the episode
+        True
+    """
+
+    def __init__(
+        self,
+        reward_fn: Callable[[TensorDictBase], torch.Tensor],
+        k: int = 4,
+        sources: tuple[int, ...] = (0,),
+        *,
+        generator: torch.Generator | None = None,
+        achieved_key=("next", "achieved_goal"),
+        goal_key="desired_goal",
+        observation_key="observation",
+        policy_obs_key=POLICY_OBS_KEY,
+        source_key="relay_source",
+        done_key=("next", "done"),
+    ) -> None:
+        if int(k) < 1:
+            raise ValueError(f"k={k}: relabelled copies per transition must be >= 1.")
+        self.reward_fn, self.k, self.sources = reward_fn, int(k), tuple(int(s) for s in sources)
+        self.generator = generator
+        self.achieved_key, self.goal_key, self.observation_key = achieved_key, goal_key, observation_key
+        self.policy_obs_key, self.source_key, self.done_key = policy_obs_key, source_key, done_key
+
+    def __call__(self, seq: TensorDictBase) -> TensorDictBase:
+        n = seq.shape[0]
+        source = seq.get(self.source_key).reshape(n)
+        chosen = torch.zeros(n, dtype=torch.bool, device=source.device)
+        for s in self.sources:
+            chosen |= source == s
+        rows = chosen.nonzero().squeeze(-1).repeat_interleave(self.k)
+        seq = seq.clone(False)
+        seq.set(RELABELLED_KEY, torch.zeros(n, 1, dtype=torch.bool, device=source.device))
+        if rows.numel() == 0:
+            return seq
+        # the last step of each row's episode: the next done at or after it
+        done = seq.get(self.done_key).reshape(n).bool()
+        idx = torch.arange(n, device=source.device)
+        ends = torch.where(done, idx, torch.full_like(idx, n - 1)).flip(0).cummin(0).values.flip(0)
+        lo, hi = rows, ends[rows]
+        u = torch.rand(rows.shape, generator=self.generator, device=source.device if self.generator is None
+                       else self.generator.device)
+        future = lo + (u * (hi - lo + 1).to(u.dtype)).long().clamp(max=(hi - lo))
+        copies = seq[rows].clone()
+        goal = seq.get(self.achieved_key)[future]
+        for prefix in ((), ("next",)):
+            copies.set(prefix + (self.goal_key,), goal.clone())
+            obs = copies.get(prefix + (self.observation_key,), None)
+            if obs is not None and copies.get(prefix + (self.policy_obs_key,), None) is not None:
+                copies.set(prefix + (self.policy_obs_key,), torch.cat([obs, goal], -1))
+        copies.set(("next", "reward"), self.reward_fn(copies).to(copies.get(("next", "reward")).dtype))
+        copies.set(RELABELLED_KEY, torch.ones(rows.numel(), 1, dtype=torch.bool, device=source.device))
+        if ("next", "mc_return") in copies.keys(True):
+            copies.set(("next", "mc_return"), torch.full_like(copies.get(("next", "mc_return")), float("-inf")))
+        return torch.cat([seq, copies], 0)

@@ -103,6 +103,9 @@ class RLinguaConfig:
 class HERConfig:
     ratio: float = _r(0.8, 0, 1)  #: share of relabelled goals (0.8 = k=4 future goals per real one)
     strategy: str = "future"  #: future | final | episode | random
+    #: off (paper) | actor | all: inside the D_H/D_RL split (sherpa, herpa), store ratio/(1-ratio)
+    #: future-goal copies of each actor (or every) row of a finished episode (a departure)
+    split_relabel: str = "off"
 
 
 @dataclass

@@ -9,6 +9,9 @@ field                            what it changes
 ``value.mc_bound``               ``off`` | ``heuristic`` | ``all``: TD targets of those rows
                                  bounded below by their segment's own return
                                  (:mod:`torchrl_sherpa.returns`)
+``her.split_relabel``            ``off`` | ``actor`` | ``all``: hindsight future-goal copies of
+                                 those rows stored beside them, keeping the exact split
+                                 (:class:`~torchrl_sherpa.her.StoredFutureGoals`)
 ``network.critic_layer_norm``    LayerNorm after every hidden layer of the critics (RLPD)
 ``network.num_critics``          critics in the ensemble; above 2 the loss is TorchRL's
                                  ``REDQLoss``: the target takes the min over a random subset of
@@ -39,19 +42,22 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule, REDQLoss
 from torchrl.envs.utils import ExplorationType
 
+from torchrl_sherpa.her import StoredFutureGoals, make_goal_reward_fn
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
 from torchrl_sherpa.returns import MC_RETURN_KEY, SegmentReturns, add_mc_bound
 from torchrl_sherpa.training.factories import make_sac_loss
 
 __all__ = [
     "AUTOCAST_DTYPES", "MC_BOUND_SOURCES", "autocast_dtype", "check_levers", "make_sac_family_loss",
-    "mc_bound_episode_fn", "mc_bound_keys", "measure_switch_horizon", "uses_redq",
+    "mc_bound_keys", "split_episode_fn", "measure_switch_horizon", "uses_redq",
 ]
 
 log = logging.getLogger(__name__)
 
 #: ``value.mc_bound`` -> the sources whose targets are bounded
 MC_BOUND_SOURCES = {"off": (), "heuristic": (HEURISTIC,), "all": (HEURISTIC, ACTOR)}
+#: ``her.split_relabel`` -> the sources whose rows get hindsight copies
+SPLIT_RELABEL_SOURCES = {"off": (), "actor": (ACTOR,), "all": (ACTOR, HEURISTIC)}
 #: ``optim.autocast`` -> dtype
 AUTOCAST_DTYPES = {"off": None, "bf16": torch.bfloat16}
 
@@ -71,6 +77,7 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
     for name, value, allowed in (
         ("value.mc_bound", cfg.value.mc_bound, tuple(MC_BOUND_SOURCES)),
         ("optim.autocast", cfg.optim.autocast, tuple(AUTOCAST_DTYPES)),
+        ("her.split_relabel", cfg.her.split_relabel, tuple(SPLIT_RELABEL_SOURCES)),
     ):
         if str(value) not in allowed:
             raise ValueError(f"{name}={value!r}: use one of {', '.join(allowed)}.")
@@ -90,6 +97,13 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
                              "no longer matches the target's reward.")
         if not 0.0 <= cfg.optim.gamma < 1.0:
             raise ValueError(f"value.mc_bound needs optim.gamma < 1 (its tail is reward_floor / (1 - gamma)); got {cfg.optim.gamma}.")
+    if cfg.her.split_relabel != "off":
+        if not split:
+            raise ValueError(f"her.split_relabel={cfg.her.split_relabel!r} relabels inside the D_H/D_RL split "
+                             f"(sherpa, herpa); {method.name} has its own HER buffer (her.ratio, her.strategy).")
+        if not 0.0 < float(cfg.her.ratio) < 1.0 or cfg.her.strategy != "future":
+            raise ValueError(f"her.split_relabel stores ratio/(1-ratio) future-goal copies: it needs 0 < her.ratio < 1 "
+                             f"(got {cfg.her.ratio}) and her.strategy=future (got {cfg.her.strategy!r}).")
     if uses_redq(cfg) and method.agent_kind(cfg) != "sac":
         raise ValueError(f"network.num_critics={cfg.network.num_critics} (REDQ) needs a SAC method; {method.name} "
                          "trains TD3. Use network.num_critics=2.")
@@ -118,11 +132,27 @@ def make_sac_family_loss(cfg: DictConfig, actor, qvalue) -> LossModule:
     return loss
 
 
-def mc_bound_episode_fn(cfg: DictConfig) -> SegmentReturns | None:
-    """What the D_H/D_RL buffer runs on each finished episode under ``value.mc_bound``."""
-    if cfg.value.mc_bound == "off":
+def split_episode_fn(cfg: DictConfig, generator: torch.Generator | None = None):
+    """What the D_H/D_RL buffer runs on each finished episode: the segment bound
+    (``value.mc_bound``), then hindsight copies (``her.split_relabel``); ``None`` when both are off."""
+    fns = []
+    if cfg.value.mc_bound != "off":
+        fns.append(SegmentReturns(cfg.optim.gamma, cfg.value.reward_floor, MC_BOUND_SOURCES[cfg.value.mc_bound]))
+    if cfg.her.split_relabel != "off":
+        ratio = float(cfg.her.ratio)
+        fns.append(StoredFutureGoals(make_goal_reward_fn(cfg.env.task), k=max(1, round(ratio / (1.0 - ratio))),
+                                     sources=SPLIT_RELABEL_SOURCES[cfg.her.split_relabel], generator=generator))
+    if not fns:
         return None
-    return SegmentReturns(cfg.optim.gamma, cfg.value.reward_floor, MC_BOUND_SOURCES[cfg.value.mc_bound])
+    if len(fns) == 1:
+        return fns[0]
+
+    def chain(seq):
+        for fn in fns:
+            seq = fn(seq)
+        return seq
+
+    return chain
 
 
 def mc_bound_keys(cfg: DictConfig) -> list:
