@@ -45,7 +45,8 @@ def test_method_sherpa_defaults_are_the_papers_reading():
     cfg = make_config(["method=sherpa"])
     assert cfg.preset is None and config_label(cfg) == "sherpa"
     assert cfg.relay.num_segments == 2 and cfg.relay.switch_horizon is None  # t_s ~ U(1, l-1)
-    assert cfg.value.mc_bound == "off" and cfg.optim.autocast == "off"
+    assert cfg.value.mc_bound == "off" and cfg.optim.autocast == "off" and cfg.value.n_step == 1
+    assert cfg.her.split_relabel == "off"
     assert cfg.network.num_critics == 2 and not cfg.network.critic_layer_norm
     assert cfg.optim.target_update == "auto" and cfg.optim.hard_update_interval == 128  # hard/128 for sherpa
     assert cfg.replay_buffer.batch_size == 512 and cfg.optim.utd_ratio == 1.0 and not cfg.phase_reward
@@ -179,6 +180,32 @@ def test_split_relabel_copies_actor_rows_with_future_goals_and_task_rewards():
     assert torch.allclose(copies["observation_goal"][:, -3:], copies["desired_goal"])
 
 
+def test_n_step_targets_stop_at_the_segment_end_and_discount_by_gamma_to_the_k():
+    from torchrl_sherpa.returns import NStepSegments
+
+    seq = TensorDict({"relay_source": torch.tensor([1, 1, 1, 0, 0, 0]).view(6, 1),
+                      "next": {"reward": torch.tensor([-1.0, -1.0, -1.0, 0.0, -1.0, -1.0]).view(6, 1),
+                               "obs": torch.arange(6.0).view(6, 1), "mc_return": torch.arange(6.0).view(6, 1),
+                               "done": torch.tensor([False] * 5 + [True]).view(6, 1)}}, [6])
+    out = NStepSegments(n=3, gamma=0.5)(seq)
+    assert out["steps_to_next_obs"].flatten().tolist() == [3, 2, 1, 3, 2, 1]  # cut at the switch after step 2
+    assert out["next", "obs"].flatten().tolist() == [2.0, 2.0, 2.0, 5.0, 5.0, 5.0]
+    assert out["next", "reward"].flatten().tolist() == [-1.75, -1.5, -1.0, -0.75, -1.5, -1.0]
+    assert out["next", "mc_return"].flatten().tolist() == list(range(6))  # each row keeps its own bound
+    only_h = NStepSegments(n=3, gamma=0.5, sources=(HEURISTIC,))(seq)
+    assert only_h["steps_to_next_obs"].flatten().tolist() == [3, 2, 1, 1, 1, 1]
+    env = make_env("FetchReach-v4")
+    _, loss, _, _ = make_actor_and_losses(make_config(["network.hidden=[8]", "network.obs_norm=false",
+                                                       "optim.gamma=0.5"]), env)
+    td = env.rollout(4, break_when_any_done=False)
+    targets = {}
+    for k in (1, 2):
+        td.set("steps_to_next_obs", torch.full((4, 1), k))
+        torch.manual_seed(0)
+        targets[k] = loss._compute_target_v2(td.clone()) - td["next", "reward"].flatten()
+    assert torch.allclose(targets[2], 0.5 * targets[1], atol=1e-6)  # TD(0) bootstraps with gamma^k
+
+
 # -- lever 2: LayerNorm critics and REDQ's ensemble ------------------------------------------------
 
 def test_critic_layer_norm_and_the_redq_ensemble():
@@ -210,6 +237,10 @@ def test_critic_layer_norm_and_the_redq_ensemble():
     (["her.split_relabel=yes"], "her.split_relabel"),
     (["method=sac_her", "her.split_relabel=actor"], "her.split_relabel"),
     (["her.split_relabel=actor", "her.strategy=final"], "her.split_relabel"),
+    (["value.n_step=3", "method=sac_her"], "value.n_step"),
+    (["value.n_step=3", "network.num_critics=3"], "value.n_step"),
+    (["value.n_step_rows=some"], "value.n_step_rows"),
+    (["value.n_step=0"], "value.n_step"),
 ])
 def test_bad_lever_values_are_refused_naming_the_field(overrides, match):
     with pytest.raises(ValueError, match=match):
@@ -277,6 +308,7 @@ def test_fast_preset_exists():
     ["relay.switch_horizon=auto", "value.mc_bound=heuristic"],
     ["network.num_critics=3", "network.critic_layer_norm=true", "optim.autocast=bf16", "replay_buffer.batch_size=16"],
     ["her.split_relabel=actor", "value.mc_bound=all"],
+    ["value.n_step=3", "value.mc_bound=heuristic"],
 ])
 def test_levers_run_end_to_end(tmp_path, overrides):
     summary = train(make_config([*TINY, *overrides]), tmp_path)

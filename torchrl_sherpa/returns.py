@@ -17,6 +17,8 @@ under.
 * :func:`segment_returns` computes ``G`` over trajectories;
 * :class:`SegmentReturns` writes it into finished episodes (``("next", "mc_return")``; rows of
   unbounded sources get ``-inf``, so ``max`` leaves their target as it was);
+* :class:`NStepSegments` rewrites rows into n-step transitions cut at segment ends
+  (``value.n_step``), for TorchRL's TD(0) estimator's ``steps_to_next_obs``;
 * :class:`MCBoundTD0Estimator` is TorchRL's TD(0) estimator with the ``max``; :func:`add_mc_bound`
   puts it into a loss (``SACLoss``, ``REDQLoss``: any loss whose target goes through
   ``value_estimator.value_estimate``).
@@ -32,9 +34,9 @@ from tensordict import NestedKey, TensorDictBase
 from torchrl.objectives import LossModule
 from torchrl.objectives.value import TD0Estimator
 
-from torchrl_sherpa.relay import HEURISTIC
+from torchrl_sherpa.relay import ACTOR, HEURISTIC
 
-__all__ = ["MC_RETURN_KEY", "MCBoundTD0Estimator", "SegmentReturns", "add_mc_bound", "segment_returns"]
+__all__ = ["MC_RETURN_KEY", "MCBoundTD0Estimator", "NStepSegments", "SegmentReturns", "add_mc_bound", "segment_returns"]
 
 #: where :class:`SegmentReturns` writes the bound (under ``"next"``, which every loss keeps)
 MC_RETURN_KEY = ("next", "mc_return")
@@ -187,3 +189,68 @@ def add_mc_bound(loss: LossModule, bound_key: NestedKey = MC_RETURN_KEY) -> Loss
     new.set_keys(**{k: v for k, v in asdict(old.tensor_keys).items() if v is not None})
     loss._value_estimator = new
     return loss
+
+
+class NStepSegments:
+    """n-step targets inside segments (``value.n_step``; a departure from the paper).
+
+    Called on finished episodes (one env's whole episodes in time order, as an
+    :class:`~torchrl_sherpa.episodes.EpisodeStager` releases them), it rewrites each row of a
+    chosen source to look ``k = min(n, steps left in its segment)`` steps ahead: ``("next",
+    "reward")`` becomes ``sum_{i<k} γ^i r_{t+i}``, the rest of ``"next"`` (observation, done,
+    terminated, truncated, ...) is taken from step ``t+k-1``, and ``"steps_to_next_obs"`` = ``k``,
+    which TorchRL's TD(0) estimator turns into ``γ^k`` on the bootstrap. A segment ends where the
+    source changes or the episode ends, so a heuristic row never sums the actor's rewards (and
+    the reverse), and a truncated episode bootstraps from its last observation.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> seq = TensorDict({"relay_source": torch.tensor([[1], [1], [1], [0]]),
+        ...     "next": {"reward": torch.tensor([[-1.0], [-1.0], [0.0], [-1.0]]), "obs": torch.arange(4.0).view(4, 1),
+        ...              "done": torch.tensor([[False], [False], [False], [True]])}}, [4])
+        >>> out = NStepSegments(n=2, gamma=0.5)(seq)
+        >>> out["next", "reward"].flatten().tolist(), out["next", "obs"].flatten().tolist()
+        ([-1.5, -1.0, 0.0, -1.0], [1.0, 2.0, 2.0, 3.0])
+        >>> out["steps_to_next_obs"].flatten().tolist()
+        [2, 2, 1, 1]
+    """
+
+    def __init__(self, n: int, gamma: float, sources: Sequence[int] = (HEURISTIC, ACTOR), *,
+                 source_key: NestedKey = "relay_source", key: NestedKey = "steps_to_next_obs") -> None:
+        if isinstance(n, bool) or int(n) < 1:
+            raise ValueError(f"n={n!r}: the steps of an n-step target must be >= 1.")
+        self.n, self.gamma = int(n), float(gamma)
+        self.sources = tuple(int(s) for s in sources)
+        self.source_key, self.key = source_key, key
+
+    def __call__(self, seq: TensorDictBase) -> TensorDictBase:
+        n_rows = seq.shape[0]
+        reward = seq.get(("next", "reward"))
+        r = reward.reshape(n_rows).to(torch.float64)
+        done = seq.get(("next", "done")).reshape(n_rows).bool()
+        source = seq.get(self.source_key).reshape(n_rows)
+        idx = torch.arange(n_rows, device=r.device)
+        # the last step of each row's segment: the first step >= t that ends it
+        ends_here = done.clone()
+        ends_here[:-1] |= source[1:] != source[:-1]
+        ends_here[-1] = True
+        seg_end = torch.where(ends_here, idx, torch.full_like(idx, n_rows - 1)).flip(0).cummin(0).values.flip(0)
+        k = torch.minimum(seg_end - idx + 1, torch.full_like(idx, self.n))
+        chosen = torch.zeros(n_rows, dtype=torch.bool, device=r.device)
+        for s in self.sources:
+            chosen |= source == s
+        k = torch.where(chosen, k, torch.ones_like(k))
+        total = torch.zeros_like(r)
+        for i in range(self.n):  # n is small (3-5): a loop over the look-ahead, not the rows
+            j = (idx + i).clamp(max=n_rows - 1)
+            total = total + torch.where(i < k, (self.gamma ** i) * r[j], torch.zeros_like(r))
+        last = idx + k - 1
+        out = seq.clone(False)
+        nxt = seq.get("next")
+        out.set("next", nxt[last].clone())
+        if MC_RETURN_KEY[1] in nxt.keys():  # the bound is the row's own, not its look-ahead's
+            out.set(MC_RETURN_KEY, nxt.get(MC_RETURN_KEY[1]))
+        out.set(("next", "reward"), total.to(reward.dtype).reshape(reward.shape))
+        out.set(self.key, k.reshape(n_rows, 1))
+        return out

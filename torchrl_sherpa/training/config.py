@@ -78,6 +78,8 @@ class ValueConfig:
     #: off (paper) | heuristic | all: TD targets of those rows bounded below by their segment's own return
     mc_bound: str = "off"
     reward_floor: float = -1.0  #: the smallest reward of a step (the bound's tail is floor / (1 - gamma))
+    n_step: int = _r(1, 1)  #: 1 (paper) | n: n-step targets cut at segment and episode ends
+    n_step_rows: str = "all"  #: all | heuristic | actor: the rows that take n-step targets
 
 
 @dataclass

@@ -9,6 +9,8 @@ field                            what it changes
 ``value.mc_bound``               ``off`` | ``heuristic`` | ``all``: TD targets of those rows
                                  bounded below by their segment's own return
                                  (:mod:`torchrl_sherpa.returns`)
+``value.n_step``                 n-step targets (TD(0) with ``γ^k``) cut where a segment or an
+                                 episode ends, on ``value.n_step_rows`` (all | heuristic | actor)
 ``her.split_relabel``            ``off`` | ``actor`` | ``all``: hindsight future-goal copies of
                                  those rows stored beside them, keeping the exact split
                                  (:class:`~torchrl_sherpa.her.StoredFutureGoals`)
@@ -44,7 +46,7 @@ from torchrl.envs.utils import ExplorationType
 
 from torchrl_sherpa.her import StoredFutureGoals, make_goal_reward_fn
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
-from torchrl_sherpa.returns import MC_RETURN_KEY, SegmentReturns, add_mc_bound
+from torchrl_sherpa.returns import MC_RETURN_KEY, NStepSegments, SegmentReturns, add_mc_bound
 from torchrl_sherpa.training.factories import make_sac_loss
 
 __all__ = [
@@ -56,6 +58,8 @@ log = logging.getLogger(__name__)
 
 #: ``value.mc_bound`` -> the sources whose targets are bounded
 MC_BOUND_SOURCES = {"off": (), "heuristic": (HEURISTIC,), "all": (HEURISTIC, ACTOR)}
+#: ``value.n_step_rows`` -> the sources whose rows take n-step targets
+N_STEP_SOURCES = {"all": (HEURISTIC, ACTOR), "heuristic": (HEURISTIC,), "actor": (ACTOR,)}
 #: ``her.split_relabel`` -> the sources whose rows get hindsight copies
 SPLIT_RELABEL_SOURCES = {"off": (), "actor": (ACTOR,), "all": (ACTOR, HEURISTIC)}
 #: ``optim.autocast`` -> dtype
@@ -78,18 +82,17 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
         ("value.mc_bound", cfg.value.mc_bound, tuple(MC_BOUND_SOURCES)),
         ("optim.autocast", cfg.optim.autocast, tuple(AUTOCAST_DTYPES)),
         ("her.split_relabel", cfg.her.split_relabel, tuple(SPLIT_RELABEL_SOURCES)),
+        ("value.n_step_rows", cfg.value.n_step_rows, tuple(N_STEP_SOURCES)),
     ):
         if str(value) not in allowed:
             raise ValueError(f"{name}={value!r}: use one of {', '.join(allowed)}.")
     h = cfg.relay.switch_horizon
-    if h is not None and h != "auto":
-        if isinstance(h, bool) or not isinstance(h, int) or not max(2, cfg.relay.num_segments) <= h:
+    if h is not None:
+        if not method.segments:
+            raise ValueError(f"relay.switch_horizon={h!r} applies to the relay of method=sherpa, not {method.name}.")
+        if h != "auto" and (isinstance(h, bool) or not isinstance(h, int) or h < max(2, cfg.relay.num_segments)):
             raise ValueError(f"relay.switch_horizon={h!r}: use null (the episode length, the paper), auto, "
                              f"or an integer >= max(2, relay.num_segments={cfg.relay.num_segments}).")
-        if h is not None and not method.segments:
-            raise ValueError(f"relay.switch_horizon={h!r} applies to the relay of method=sherpa, not {method.name}.")
-    if h == "auto" and not method.segments:
-        raise ValueError(f"relay.switch_horizon=auto applies to the relay of method=sherpa, not {method.name}.")
     if cfg.value.mc_bound != "off":
         if not split or method.agent_kind(cfg) != "sac":
             raise ValueError(f"value.mc_bound={cfg.value.mc_bound!r} needs a SAC method with the D_H/D_RL split "
@@ -104,6 +107,12 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
         if not 0.0 < float(cfg.her.ratio) < 1.0 or cfg.her.strategy != "future":
             raise ValueError(f"her.split_relabel stores ratio/(1-ratio) future-goal copies: it needs 0 < her.ratio < 1 "
                              f"(got {cfg.her.ratio}) and her.strategy=future (got {cfg.her.strategy!r}).")
+    if cfg.value.n_step > 1:
+        if not split or method.agent_kind(cfg) != "sac":
+            raise ValueError(f"value.n_step={cfg.value.n_step} needs a SAC method with the D_H/D_RL split (sherpa, herpa).")
+        if uses_redq(cfg) or cfg.her.split_relabel != "off":
+            raise ValueError(f"value.n_step={cfg.value.n_step} does not combine with network.num_critics > 2 (REDQLoss "
+                             "drops steps_to_next_obs) or her.split_relabel (a relabelled copy has one-step rewards).")
     if uses_redq(cfg) and method.agent_kind(cfg) != "sac":
         raise ValueError(f"network.num_critics={cfg.network.num_critics} (REDQ) needs a SAC method; {method.name} "
                          "trains TD3. Use network.num_critics=2.")
@@ -138,6 +147,8 @@ def split_episode_fn(cfg: DictConfig, generator: torch.Generator | None = None):
     fns = []
     if cfg.value.mc_bound != "off":
         fns.append(SegmentReturns(cfg.optim.gamma, cfg.value.reward_floor, MC_BOUND_SOURCES[cfg.value.mc_bound]))
+    if cfg.value.n_step > 1:  # after the bound, which reads one-step rewards
+        fns.append(NStepSegments(cfg.value.n_step, cfg.optim.gamma, N_STEP_SOURCES[cfg.value.n_step_rows]))
     if cfg.her.split_relabel != "off":
         ratio = float(cfg.her.ratio)
         fns.append(StoredFutureGoals(make_goal_reward_fn(cfg.env.task), k=max(1, round(ratio / (1.0 - ratio))),
@@ -156,8 +167,8 @@ def split_episode_fn(cfg: DictConfig, generator: torch.Generator | None = None):
 
 
 def mc_bound_keys(cfg: DictConfig) -> list:
-    """The entries the replay must keep for the bound."""
-    return [MC_RETURN_KEY] if cfg.value.mc_bound != "off" else []
+    """The entries the replay must keep for the bound and the n-step targets."""
+    return ([MC_RETURN_KEY] if cfg.value.mc_bound != "off" else []) + (["steps_to_next_obs"] if cfg.value.n_step > 1 else [])
 
 
 def measure_switch_horizon(env: EnvBase, heuristic, episodes: int, max_steps: int, num_segments: int) -> int:
