@@ -19,7 +19,6 @@ Examples:
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, is_dataclass
-from pathlib import Path
 from typing import Any, List, Optional, Sequence
 
 from hydra.core.config_store import ConfigStore
@@ -28,7 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.heuristics import make_heuristic
 from torchrl_sherpa.training.labels import register_resolvers
-from torchrl_sherpa.training.levers import check_levers
+from torchrl_sherpa.training.levers import PRESET_DIR, check_levers, load_preset, preset_names
 from torchrl_sherpa.training.methods import get_method, split_replay
 
 __all__ = [
@@ -237,23 +236,6 @@ def register_configs() -> None:
 
 
 register_configs()
-
-
-#: the ``preset`` config group (``+preset=<name>``): options beyond the paper, several at once
-PRESET_DIR = Path(__file__).resolve().parents[2] / "recipes" / "config" / "preset"
-
-
-def preset_names() -> tuple[str, ...]:
-    """The presets of :data:`PRESET_DIR` (empty outside a source checkout)."""
-    return tuple(sorted(p.stem for p in PRESET_DIR.glob("*.yaml")))
-
-
-def load_preset(name: str) -> DictConfig:
-    """The overrides of ``recipes/config/preset/<name>.yaml``; a ``ValueError`` lists the presets."""
-    path = PRESET_DIR / f"{name}.yaml"
-    if not path.is_file():
-        raise ValueError(f"+preset={name!r}: no such preset; presets: {', '.join(preset_names()) or '(none found)'}.")
-    return OmegaConf.load(path)
 
 
 def make_config(overrides: Sequence[str] = ()) -> DictConfig:

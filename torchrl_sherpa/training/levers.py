@@ -37,9 +37,10 @@ from __future__ import annotations
 
 import logging
 import statistics
+from pathlib import Path
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule, REDQLoss
 from torchrl.envs.utils import ExplorationType
@@ -50,7 +51,7 @@ from torchrl_sherpa.returns import MC_RETURN_KEY, NStepSegments, SegmentReturns,
 from torchrl_sherpa.training.factories import make_sac_loss
 
 __all__ = [
-    "AUTOCAST_DTYPES", "MC_BOUND_SOURCES", "autocast_dtype", "check_levers", "make_sac_family_loss",
+    "PRESET_DIR", "load_preset", "preset_names", "AUTOCAST_DTYPES", "MC_BOUND_SOURCES", "autocast_dtype", "check_levers", "make_sac_family_loss",
     "mc_bound_keys", "split_episode_fn", "measure_switch_horizon", "uses_redq",
 ]
 
@@ -64,6 +65,23 @@ N_STEP_SOURCES = {"all": (HEURISTIC, ACTOR), "heuristic": (HEURISTIC,), "actor":
 SPLIT_RELABEL_SOURCES = {"off": (), "actor": (ACTOR,), "all": (ACTOR, HEURISTIC)}
 #: ``optim.autocast`` -> dtype
 AUTOCAST_DTYPES = {"off": None, "bf16": torch.bfloat16}
+
+
+#: the ``preset`` config group (``+preset=<name>``): options beyond the paper, several at once
+PRESET_DIR = Path(__file__).resolve().parents[2] / "recipes" / "config" / "preset"
+
+
+def preset_names() -> tuple[str, ...]:
+    """The presets of :data:`PRESET_DIR` (empty outside a source checkout)."""
+    return tuple(sorted(p.stem for p in PRESET_DIR.glob("*.yaml")))
+
+
+def load_preset(name: str) -> DictConfig:
+    """The overrides of ``recipes/config/preset/<name>.yaml``; a ``ValueError`` lists the presets."""
+    path = PRESET_DIR / f"{name}.yaml"
+    if not path.is_file():
+        raise ValueError(f"+preset={name!r}: no such preset; presets: {', '.join(preset_names()) or '(none found)'}.")
+    return OmegaConf.load(path)
 
 
 def uses_redq(cfg: DictConfig) -> bool:
