@@ -52,7 +52,7 @@ from torchrl_sherpa.training.factories import make_sac_loss
 
 __all__ = [
     "PRESET_DIR", "load_preset", "preset_names", "AUTOCAST_DTYPES", "MC_BOUND_SOURCES", "autocast_dtype", "check_levers", "make_sac_family_loss",
-    "mc_bound_keys", "split_episode_fn", "measure_switch_horizon", "uses_redq",
+    "split_extra_keys", "split_episode_fn", "measure_switch_horizon", "uses_redq",
 ]
 
 log = logging.getLogger(__name__)
@@ -184,7 +184,7 @@ def split_episode_fn(cfg: DictConfig, generator: torch.Generator | None = None):
     return chain
 
 
-def mc_bound_keys(cfg: DictConfig) -> list:
+def split_extra_keys(cfg: DictConfig) -> list:
     """The entries the replay must keep for the bound and the n-step targets."""
     return ([MC_RETURN_KEY] if cfg.value.mc_bound != "off" else []) + (["steps_to_next_obs"] if cfg.value.n_step > 1 else [])
 

@@ -44,7 +44,7 @@ from torchrl_sherpa.relay import RelayPolicy, StepwiseInjectionPolicy
 from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
 from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_td3_actor, make_td3_exploration, make_td3_loss
 from torchrl_sherpa.training.levers import (
-    make_sac_family_loss, mc_bound_keys, measure_switch_horizon, split_episode_fn,
+    make_sac_family_loss, split_extra_keys, measure_switch_horizon, split_episode_fn,
 )
 
 __all__ = [
@@ -159,7 +159,7 @@ def split_replay(ctx: BuildContext, base_loss: LossModule) -> SourceSplitReplayB
     d_h, d_rl = make_source_buffers(cfg.replay_buffer.size, generator=ctx.rb_generator)
     return SourceSplitReplayBuffer(
         d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts,
-        keys=[*base_loss.in_keys, *mc_bound_keys(cfg)] if cfg.replay_buffer.store == "loss" else None,
+        keys=[*base_loss.in_keys, *split_extra_keys(cfg)] if cfg.replay_buffer.store == "loss" else None,
         episode_fn=split_episode_fn(cfg, ctx.rb_generator),
     )
 
