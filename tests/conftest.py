@@ -18,11 +18,18 @@ sys.path.insert(0, str(Path(__file__).parent))
 from sweeps import tiny_sweep  # noqa: E402,F401  (session fixture: a tiny real sweep)
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under ``-n 2 --dist loadgroup`` the tests of the session's tiny sweep share one worker.
 
     A session fixture is made once per xdist worker: grouped, the sweep runs once, not twice.
+    Tests marked ``long`` (learning runs of many minutes each) are deselected, and counted as
+    such in pytest's summary, unless a marker expression is given: ``pytest -m long``.
     """
+    if not config.getoption("markexpr", ""):
+        long = [i for i in items if i.get_closest_marker("long")]
+        if long:
+            config.hook.pytest_deselected(items=long)
+            items[:] = [i for i in items if not i.get_closest_marker("long")]
     for item in items:
         if "tiny_sweep" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.xdist_group("tiny_sweep"))

@@ -29,7 +29,9 @@ def reach_episodes():
 
 
 def test_every_method_is_known_and_label_free_of_collisions():
-    assert set(METHODS) == {"sherpa", "herpa", "rlingua", "sac_her", "td3_her", "heuristic"}
+    assert set(METHODS) == {"sherpa", "herpa", "rlingua", "sac_her", "td3_her", "heuristic",
+                            "bc", "gail", "airl", "iq_learn", "valuedice", "demodice"}
+    assert {m.category for m in METHODS.values()} == {"IL", "RL", "RL+Heu", "Heuristic"}
 
 
 @pytest.mark.parametrize("method", ["sac_her", "td3_her", "rlingua"])

@@ -49,7 +49,8 @@ def synthetic(tmp_path):
 
 def test_table_i_numbers(synthetic):
     header, rows = table_i(collect(load_summaries(synthetic)))
-    assert header == ["method", "FetchPush-v4 Max", "FetchPush-v4 AUC", "PandaStack-v3 Max", "PandaStack-v3 AUC", "Norm"]
+    assert header == ["method", "FetchPush-v4 Max", "FetchPush-v4 AUC", "PandaStack-v3 Max", "PandaStack-v3 AUC", "Norm",
+                      "category"]
     by = {r[0]: r for r in rows}
     assert set(by) == {"herpa", "sherpa", "sherpa+pr", "heuristic"}  # -seg<n> ablations and inferior runs stay out
     std = np.std([75.0, 37.5], ddof=1)
@@ -58,6 +59,15 @@ def test_table_i_numbers(synthetic):
     assert by["sherpa"][5] == f"{(1 + 20 / 40) / 2:.3f}" and by["herpa"][5] == f"{(25 / 56.25 + 1) / 2:.3f}"
     assert by["sherpa+pr"][1:5] == ["60.0", "45.00", "–", "–"] and by["sherpa+pr"][5] == f"{45 / 56.25 / 2:.3f}"
     assert by["heuristic"][1] == "80.0 ± 0.0"  # measured by the learning runs (no heuristic runs here)
+    assert [r[6] for r in rows] == ["RL+Heu"] * 3 + ["Heuristic"]
+
+
+def test_table_i_groups_il_rl_and_rl_heu_methods_in_that_order(tmp_path):
+    for label in ("sherpa", "sac_her", "gail", "bc", "herpa"):
+        _write(tmp_path, _summary("FetchReach-v4", label, 0, [0.0, 0.5, 1.0]))
+    _, rows = table_i(collect(load_summaries(tmp_path)))
+    assert [(r[0], r[-1]) for r in rows] == [("bc", "IL"), ("gail", "IL"), ("sac_her", "RL"), ("herpa", "RL+Heu"),
+                                             ("sherpa", "RL+Heu"), ("heuristic", "Heuristic")]
 
 
 def test_table_ii_splits_short_and_long_horizon(synthetic):

@@ -21,6 +21,7 @@ replaying one schedule. The per-step draw compiles with ``torch.compile(fullgrap
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from typing import Callable
 
 import torch
@@ -31,6 +32,7 @@ from torchrl.envs.transforms import Compose, TensorDictPrimer
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 __all__ = [
+    "LinearDecay",
     "ACTOR",
     "HEURISTIC",
     "RelayPolicy",
@@ -461,3 +463,27 @@ class StepwiseInjectionPolicy(_MixingPolicy):
         source = (u < self.current_prob()).to(torch.int64)
         device = tensordict.device
         return source.to(device) if device is not None else source
+
+
+@dataclass
+class LinearDecay:
+    """``p(frames)``: linear from ``start`` to ``end`` over ``decay_frames`` frames, then ``end``.
+
+    RLingua's injection schedule: the heuristic's share of the rollouts decays as the actor
+    improves.
+
+    Examples:
+        >>> p = LinearDecay(1.0, 0.0, 100)
+        >>> p(0), p(50), p(100), p(1000)
+        (1.0, 0.5, 0.0, 0.0)
+    """
+
+    start: float
+    end: float
+    decay_frames: int
+
+    def __call__(self, frames: int) -> float:
+        if self.decay_frames <= 0:
+            return float(self.end)
+        t = min(max(frames / self.decay_frames, 0.0), 1.0)
+        return float(self.start + (self.end - self.start) * t)

@@ -32,15 +32,31 @@ import numpy as np
 from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.metrics import norm_scores
 from torchrl_sherpa.screening import lever_table, runs_in_progress
-from torchrl_sherpa.training.labels import DEFAULT_SEGMENTS, split_segments
+from torchrl_sherpa.training.labels import DEFAULT_SEGMENTS, parse_method_label, split_segments
+from torchrl_sherpa.training.methods import get_method
 from torchrl_sherpa.training.rundir import RunDir
 
 __all__ = ["Cell", "collect", "fmt", "load_summaries", "table_i", "table_ii", "write_report"]
 
 log = logging.getLogger(__name__)
 
-#: method order of the tables (others follow alphabetically)
-ORDER = ("sac_her", "td3_her", "rlingua", "herpa", "herpa+pr", "sherpa", "sherpa+pr")
+#: method order of the tables (others follow alphabetically): Table I's IL, RL, RL+Heu blocks
+ORDER = ("bc", "gail", "airl", "iq_learn", "valuedice", "demodice",
+         "sac_her", "td3_her", "rlingua", "herpa", "herpa+pr", "sherpa", "sherpa+pr")
+CATEGORIES = ("IL", "RL", "RL+Heu", "Heuristic")  # Table I's groups (each method's ``category``)
+
+
+def category(label: str) -> str:
+    """The Table I group of a method label (its registry entry's ``category``; ``–`` if unknown).
+
+    Examples:
+        >>> category("bc"), category("sac_her"), category("sherpa+pr"), category("mystery")
+        ('IL', 'RL', 'RL+Heu', '–')
+    """
+    try:
+        return get_method(parse_method_label(label)["method"]).category
+    except ValueError:
+        return "–"
 ABLATION = ("herpa", "sherpa", "herpa+pr", "sherpa+pr")  # Table II columns
 
 
@@ -162,25 +178,28 @@ def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 
 def table_i(cells, variant: str = "superior") -> tuple[list[str], list[list[str]]]:
-    """Table I: methods × tasks (Max, AUC), Norm, and a heuristic row. Segment ablations are left out."""
+    """Table I: methods × tasks (Max, AUC), Norm, category (IL, RL, RL+Heu, each block in that
+    order), and a heuristic row. Segment ablations and presets are left out."""
     tasks = _tasks(cells)
     labels = _sort_labels(lab for (t, lab, v) in cells
                           if v == variant and lab != "heuristic" and not _is_ablation(lab) and "@" not in lab)
+    rank = {c: i for i, c in enumerate(CATEGORIES)}
+    labels.sort(key=lambda lab: rank.get(category(lab), len(rank)))  # stable: ORDER within a block
     aucs = {lab: {t: cells[(t, lab, variant)].stat("auc")[0] for t in tasks if (t, lab, variant) in cells}
             for lab in labels}
     norms = norm_scores(aucs) if aucs else {}
-    header = ["method"] + [f"{t} {m}" for t in tasks for m in ("Max", "AUC")] + ["Norm"]
+    header = ["method"] + [f"{t} {m}" for t in tasks for m in ("Max", "AUC")] + ["Norm", "category"]
     rows = []
     for lab in labels:
         row = [lab]
         for t in tasks:
             c = cells.get((t, lab, variant))
             row += [fmt(*c.stat("max_success"), 1), fmt(*c.stat("auc"), 2)] if c else ["–", "–"]
-        rows.append(row + [f"{norms[lab]:.3f}"])
+        rows.append(row + [f"{norms[lab]:.3f}", category(lab)])
     h = ["heuristic"]
     for t in tasks:
         h += [fmt(*heuristic_success(cells, t, variant), 1), "–"]
-    rows.append(h + ["–"])
+    rows.append(h + ["–", "Heuristic"])
     return header, rows
 
 

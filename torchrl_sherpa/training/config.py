@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.heuristics import make_heuristic
 from torchrl_sherpa.training.labels import register_resolvers
+from torchrl_sherpa.training.imitation import DemosConfig, ILConfig
 from torchrl_sherpa.training.levers import PRESET_DIR, check_levers, load_preset, preset_names
 from torchrl_sherpa.training.methods import get_method, split_replay
 
@@ -226,6 +227,8 @@ class SherpaConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
+    demos: DemosConfig = field(default_factory=DemosConfig)  #: the IL methods' demonstrations
+    il: ILConfig = field(default_factory=ILConfig)  #: the IL methods' knobs
 
 
 def register_configs() -> None:

@@ -26,6 +26,7 @@ from torchrl_sherpa.normalization import NormalizedQNet, RunningNorm
 from torchrl_sherpa.training.loggers import make_logger  # noqa: F401  (its old home)
 
 __all__ = [
+    "NoTargets",
     "make_sac_actor",
     "make_qvalue",
     "make_sac_loss",
@@ -247,8 +248,13 @@ def make_optimizer(
     alpha_lr: float | None = None,
     weight_decay: float = 0.0,
     fused: bool | None = None,
+    extra_lr: float | None = None,
+    actor_lr: float | None = None,
 ) -> torch.optim.Optimizer:
-    """One Adam with a parameter group each for actor, critics and (SAC only) α.
+    """One Adam with a parameter group each for actor, critics and (SAC only) α, and one for
+    the loss's other parameters (an IL method's discriminator or ν; learning rate ``extra_lr``,
+    default ``lr``; ``actor_lr``, default ``lr``, for the actor's). A loss without critics (behaviour cloning, the DICE methods) has no
+    critic group.
 
     One optimizer on the summed loss is exact for SAC and TD3 in TorchRL: the actor loss reads
     detached critic parameters, the critic loss target (detached) parameters, and the α loss a
@@ -267,14 +273,18 @@ def make_optimizer(
         >>> len(opt.param_groups), opt.defaults["fused"]
         (3, True)
     """
-    actor_params = list(loss.actor_network_params.flatten_keys().values())
-    critic_params = list(loss.qvalue_network_params.flatten_keys().values())
-    groups = [
-        {"params": actor_params, "lr": lr, "weight_decay": weight_decay},
-        {"params": critic_params, "lr": lr, "weight_decay": weight_decay},
-    ]
-    if isinstance(getattr(loss, "log_alpha", None), torch.Tensor):
-        groups.append({"params": [loss.log_alpha], "lr": alpha_lr if alpha_lr is not None else lr})
+    groups = []
+    for name, rate in (("actor_network_params", lr if actor_lr is None else actor_lr), ("qvalue_network_params", lr)):
+        params = getattr(loss, name, None)
+        if params is not None:
+            groups.append({"params": list(params.flatten_keys().values()), "lr": rate, "weight_decay": weight_decay})
+    log_alpha = getattr(loss, "log_alpha", None)
+    if isinstance(log_alpha, torch.nn.Parameter) or (isinstance(log_alpha, torch.Tensor) and log_alpha.requires_grad):
+        groups.append({"params": [log_alpha], "lr": alpha_lr if alpha_lr is not None else lr})
+    seen = {id(p) for g in groups for p in g["params"]}
+    rest = [p for p in loss.parameters() if id(p) not in seen and p.requires_grad]
+    if rest:
+        groups.append({"params": rest, "lr": extra_lr if extra_lr is not None else lr, "weight_decay": weight_decay})
     if fused is None:
         fused = _fused_adam_supported([p for g in groups for p in g["params"]])
     return torch.optim.Adam(groups, fused=bool(fused))
@@ -299,8 +309,11 @@ def make_target_updater(
     ``kind="hard"`` copies the critics into their targets every ``hard_interval`` gradient
     steps (the paper: every 128 steps "was critical", §V); ``kind="soft"`` is Polyak averaging
     with rate ``tau``. In torchrl 0.15 ``HardUpdate(value_network_update_interval=N)`` copies on
-    every N-th :meth:`step` call (tested in ``tests/test_training.py``).
+    every N-th :meth:`step` call (tested in ``tests/test_training.py``). ``kind="none"``: a
+    method without target networks (behaviour cloning, the DICE methods), :class:`NoTargets`.
     """
+    if kind == "none":
+        return NoTargets()
     if kind == "hard":
         if int(hard_interval) < 1:
             raise ValueError(f"hard_interval must be >= 1, got {hard_interval}.")
@@ -309,7 +322,21 @@ def make_target_updater(
         if not 0.0 < float(tau) <= 1.0:
             raise ValueError(f"tau must be in (0, 1], got {tau}.")
         return SoftUpdate(loss, tau=float(tau))
-    raise ValueError(f"Unknown target update {kind!r}: use 'hard' or 'soft'.")
+    raise ValueError(f"Unknown target update {kind!r}: use 'hard', 'soft' or 'none'.")
+
+
+class NoTargets:
+    """The target updater of a loss without target networks: :meth:`step` does nothing.
+
+    Examples:
+        >>> u = NoTargets(); u.step(); u.counter
+        0
+    """
+
+    counter = 0
+
+    def step(self) -> None:
+        """Nothing to update."""
 
 
 def make_collector(

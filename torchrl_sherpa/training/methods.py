@@ -40,7 +40,7 @@ from torchrl.objectives import LossModule
 from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.her import HERReplay
 from torchrl_sherpa.objectives import ImitationRegularizedLoss
-from torchrl_sherpa.relay import RelayPolicy, StepwiseInjectionPolicy
+from torchrl_sherpa.relay import LinearDecay, RelayPolicy, StepwiseInjectionPolicy
 from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
 from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_td3_actor, make_td3_exploration, make_td3_loss
 from torchrl_sherpa.training.levers import (
@@ -51,30 +51,6 @@ __all__ = [
     "METHODS", "BuildContext", "LinearDecay", "Method", "MethodParts", "build_method", "get_method",
     "make_actor_and_losses", "method_names", "register_method", "unregister_method",
 ]
-
-
-@dataclass
-class LinearDecay:
-    """``p(frames)``: linear from ``start`` to ``end`` over ``decay_frames`` frames, then ``end``.
-
-    RLingua's injection schedule: the heuristic's share of the rollouts decays as the actor
-    improves.
-
-    Examples:
-        >>> p = LinearDecay(1.0, 0.0, 100)
-        >>> p(0), p(50), p(100), p(1000)
-        (1.0, 0.5, 0.0, 0.0)
-    """
-
-    start: float
-    end: float
-    decay_frames: int
-
-    def __call__(self, frames: int) -> float:
-        if self.decay_frames <= 0:
-            return float(self.end)
-        t = min(max(frames / self.decay_frames, 0.0), 1.0)
-        return float(self.start + (self.end - self.start) * t)
 
 
 @dataclass
@@ -89,6 +65,8 @@ class BuildContext:
     generator: torch.Generator
     rb_generator: torch.Generator
     fit_norms: Callable[[list[nn.Module], float], int] | None = None
+    run_dir: Any = None  #: the run directory (the IL methods collect demonstrations into it)
+    cache: dict = field(default_factory=dict)  #: what builders share (the IL methods' demonstrations)
 
     @property
     def max_steps(self) -> int:
@@ -223,6 +201,9 @@ class Method:
         segments: whether ``relay.num_segments`` applies (the run label gains ``-seg<n>``).
         phase_rewards: whether ``phase_reward=true`` applies (learning methods only).
         validate: ``cfg -> None`` raising ``ValueError`` naming the field to fix.
+        make_loss: ``(cfg, env, actor, qvalue, ctx) -> (base_loss, loss)`` for a loss other than
+            SAC/TD3 (the IL methods; ``ctx`` is ``None`` when a checkpoint's actor is rebuilt).
+        category: its group in Table I: ``IL``, ``RL``, ``RL+Heu`` or ``Heuristic``.
 
     Examples:
         >>> m = Method("sherpa_soft", "SHERPA with Polyak targets", collect=relay_policy,
@@ -242,6 +223,8 @@ class Method:
     segments: bool = False
     phase_rewards: bool = True
     validate: Callable[[DictConfig], None] | None = None
+    make_loss: Callable | None = None
+    category: str = "RL"
 
     @property
     def learns(self) -> bool:
@@ -303,17 +286,17 @@ def get_method(name: str) -> Method:
 
 for _m in (
     Method("sherpa", "relay of actor and heuristic segments, D_H/D_RL split, SAC", collect=relay_policy,
-           replay=split_replay, segments=True, validate=_check_split),
+           replay=split_replay, segments=True, validate=_check_split, category="RL+Heu"),
     Method("herpa", "step-wise heuristic injection (herpa.prob), D_H/D_RL split, SAC", collect=stepwise_policy,
-           replay=split_replay, validate=_check_herpa),
+           replay=split_replay, validate=_check_herpa, category="RL+Heu"),
     Method("rlingua", "decaying step-wise injection, HER, TD3/SAC + imitation", collect=decaying_policy,
            replay=her_replay, agent=_rlingua_agent, wrap_loss=_imitation, target_update="soft",
-           validate=_check_rlingua),
+           validate=_check_rlingua, category="RL+Heu"),
     Method("sac_her", "SAC with hindsight relabelling", collect=actor_policy, replay=her_replay,
            norm_heuristic_share=0.0, target_update="soft", validate=_check_her),
     Method("td3_her", "TD3 with hindsight relabelling", collect=actor_policy, replay=her_replay, agent="td3",
            norm_heuristic_share=0.0, target_update="soft", validate=_check_her),
-    Method("heuristic", "the heuristic alone (no learning)", phase_rewards=False),
+    Method("heuristic", "the heuristic alone (no learning)", phase_rewards=False, category="Heuristic"),
 ):
     register_method(_m, config_group=False)  # their config group files: recipes/config/method/
 
@@ -323,6 +306,7 @@ def make_actor_and_losses(
     env: EnvBase,
     device: torch.device | str = "cpu",
     fit_norms: Callable[[list[nn.Module], float], int] | None = None,
+    ctx: BuildContext | None = None,
 ) -> tuple[nn.Module, LossModule, LossModule, int]:
     """The method's actor, its base loss (SAC or TD3) and the loss it trains (with the method's
     ``wrap_loss`` term); what :func:`build_method` trains and what
@@ -340,6 +324,9 @@ def make_actor_and_losses(
     td3 = method.agent_kind(cfg) == "td3"
     actor = (make_td3_actor if td3 else make_sac_actor)(env, hidden, act, device=device, obs_norm=obs_norm)
     norm_frames = fit_norms([actor, qvalue], method.norm_heuristic_share) if fit_norms is not None else 0
+    if method.make_loss is not None:  # its own loss (the IL methods); ctx: its data, when training
+        base_loss, loss = method.make_loss(cfg, env, actor, qvalue, ctx)
+        return actor, base_loss, loss, norm_frames
     if td3:
         base_loss = make_td3_loss(
             actor, qvalue, env, gamma=cfg.optim.gamma, policy_noise=cfg.td3.policy_noise, noise_clip=cfg.td3.noise_clip
@@ -360,7 +347,7 @@ def build_method(ctx: BuildContext) -> MethodParts:
     method = get_method(cfg.method)
     if not method.learns:
         raise ValueError(f"build_method: {method.name!r} learns nothing (no collection policy, no loss).")
-    actor, base_loss, loss, norm_frames = make_actor_and_losses(cfg, ctx.env, ctx.device, ctx.fit_norms)
+    actor, base_loss, loss, norm_frames = make_actor_and_losses(cfg, ctx.env, ctx.device, ctx.fit_norms, ctx)
     delayed: dict[str, int] = {}
     if method.agent_kind(cfg) == "td3":
         explore = make_td3_exploration(actor, ctx.env, sigma=cfg.td3.exploration_noise)

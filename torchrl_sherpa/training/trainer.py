@@ -149,10 +149,12 @@ def build_run(
         return fit_obs_norm(running_norms(*modules), env, heuristic, cfg.network.obs_norm_episodes, max_steps,
                             seed, heuristic_prob=heuristic_share)
 
-    parts = build_method(BuildContext(cfg, env, heuristic, device, generator, rb_gen, fit_norms))
+    parts = build_method(BuildContext(cfg, env, heuristic, device, generator, rb_gen, fit_norms, run_dir=run_dir))
     fused = cfg.optim.fused
-    optimizer = make_optimizer(parts.base_loss, lr=cfg.optim.lr, alpha_lr=cfg.optim.alpha_lr,
-                               fused=None if fused == "auto" else fused)
+    # the trained loss: it owns the base loss's parameters and any of its own (an IL discriminator)
+    optimizer = make_optimizer(parts.loss, lr=cfg.optim.lr, alpha_lr=cfg.optim.alpha_lr,
+                               fused=None if fused == "auto" else fused, extra_lr=cfg.il.lr,
+                               actor_lr=cfg.il.actor_lr if get_method(cfg.method).category == "IL" else None)
     kind = method.target_update if cfg.optim.target_update == "auto" else cfg.optim.target_update
     target_updater = make_target_updater(parts.base_loss, kind, cfg.optim.hard_update_interval, cfg.optim.tau)
     if start_frames:

@@ -1,0 +1,4 @@
+# @package _global_
+# AIRL (Table I, IL): discriminator logit f(s,a,s') - log pi(a|s), f = g(s,a) + gamma h(s') - h(s);
+# SAC trained on r = f (its entropy term is the -log pi part). il.hidden, il.lr, il.gp_lambda.
+method: airl
