@@ -84,6 +84,21 @@ def test_a_heuristic_that_never_succeeds_stops_after_a_bounded_number_of_tries()
         collect_demos(env, never, "FetchReach-v4", episodes=2, max_tries=1)
 
 
+def test_minari_round_trip_keeps_every_step(reach_demos, tmp_path, monkeypatch):
+    from torchrl_sherpa.demos import export_minari, import_minari
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    path, demos = reach_demos
+    ds = export_minari(path, "fetchreach/heuristic-v0")
+    assert ds.total_episodes == 6 and ds.total_steps == 300
+    back = load_demos(import_minari("fetchreach/heuristic-v0", "FetchReach-v4", tmp_path / "back"), task="FetchReach-v4",
+                      layout=load_manifest(path)["layout"])[:]
+    for key in ("observation", "observation_goal", "action", ("next", "desired_goal"), ("next", "reward"), "step"):
+        assert torch.equal(back[key], demos.data[key]), key
+    assert bool((back["relay_source"] == HEURISTIC).all())
+    assert load_manifest(tmp_path / "back")["heuristic"] == "minari:fetchreach/heuristic-v0"
+
+
 def _rows(n: int, source: int) -> TensorDict:
     return TensorDict({"x": torch.full((n, 1), float(source)), "relay_source": torch.full((n, 1), source)}, [n])
 
