@@ -115,3 +115,25 @@ def test_report_from_a_tiny_real_sweep_with_wandb(tiny_sweep, tmp_path):
     assert len(list(run.glob("files/media/images/report/*.png"))) == 3
     tables = {p.name.split("_0_")[0] for p in run.glob("files/media/table/report/*.table.json")}
     assert tables == {"table_i", "table_ii", "segments", "heuristic_variants"}
+
+
+def _final_eval(run_dir: Path, frames: int, actor: float, heuristic: float, p: float) -> None:
+    (run_dir / f"eval_{frames}frames_500ep_seed0.json").write_text(json.dumps(
+        {"success": actor, "episodes": 500, "heuristic": {"success": heuristic}, "paired": {"mcnemar_p": p}}))
+
+
+def test_final_table_pairs_each_actor_with_its_heuristic_and_counts_seeds_significantly_above(tmp_path):
+    from torchrl_sherpa.screening import final_table
+
+    for seed, (a, h, p) in enumerate([(0.95, 0.85, 1e-6), (0.90, 0.85, 0.2), (0.80, 0.85, 0.01)]):
+        s = {**_summary("FetchReach-v4", "sherpa", seed, [0.0, 0.5, 0.9], variant="inferior"), "total_frames": 100}
+        _write(tmp_path, s)
+        _final_eval(tmp_path / "FetchReach-v4/sherpa/inferior" / f"seed{seed}", 100, a, h, p)
+    _write(tmp_path, _summary("FetchReach-v4", "sac_her", 0, [0.0, 0.5, 0.9], variant="inferior"))  # no eval_run
+    header, rows = final_table(collect(load_summaries(tmp_path)))
+    assert len(rows) == 1
+    row = dict(zip(header, rows[0]))
+    assert (row["label"], row["heuristic"], row["seeds"]) == ("sherpa", "inferior", "3/3")
+    assert row["final actor %"] == f"88.3 ± {np.std([95.0, 90.0, 80.0], ddof=1):.1f}"
+    assert row["seeds above (p < 0.05)"] == "1/3"  # seed 1 is above but not significantly; seed 2 is below
+    assert row["McNemar p per seed"] == "1e-06, 0.2, 0.01"

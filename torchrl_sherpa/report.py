@@ -31,7 +31,7 @@ import numpy as np
 
 from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.metrics import norm_scores
-from torchrl_sherpa.screening import lever_table, runs_in_progress
+from torchrl_sherpa.screening import final_table, lever_table, runs_in_progress
 from torchrl_sherpa.training.labels import DEFAULT_SEGMENTS, parse_method_label, split_segments
 from torchrl_sherpa.training.methods import get_method
 from torchrl_sherpa.training.rundir import RunDir
@@ -377,7 +377,8 @@ def write_report(
     cells = collect(summaries, duplicates)
     tables = {"table_i": table_i(cells, variant)}
     for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
-                    ("heuristic_variants", _variant_table(cells)), ("levers", lever_table(cells, variant))):
+                    ("heuristic_variants", _variant_table(cells)), ("levers", lever_table(cells, variant)),
+                    ("final", final_table(cells))):
         if t is not None:
             tables[name] = t
     figures: list[Path] = []
@@ -397,6 +398,8 @@ def write_report(
         "heuristic_variants": "Heuristic quality (Fig. 5)",
         "levers": f"Presets beyond the paper (`<label>@<preset>`) beside their base ({variant} heuristic; "
                   "final actor and heuristic on the same eval_run episodes)",
+        "final": "Final actor vs its heuristic on the same episodes (every run with an `eval_run ... heuristic=true`; "
+                 "exact McNemar p per seed)",
     }
     seeds = [len(c.runs) for c in cells.values()]
     md = [f"# Results from `{root}`\n",

@@ -23,7 +23,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["final_eval", "first_reach", "lever_table", "runs_in_progress"]
+__all__ = ["final_eval", "final_table", "first_reach", "lever_table", "runs_in_progress"]
 
 _EVAL = re.compile(r"^eval_(?P<frames>[0-9]+)frames_(?P<episodes>[0-9]+)ep_seed(?P<seed>[0-9]+)\.json$")
 
@@ -38,7 +38,8 @@ def first_reach(curve: dict, level: float) -> int | None:
 
 def final_eval(run: dict) -> dict | None:
     """The run's ``eval_run`` result at its last frame with the most episodes, or ``None``."""
-    where = Path(run.get("run_dir") or Path(run.get("_path", "")).parent)
+    # where the summary was read (``_path``, the run directory): a moved runs tree still finds its files
+    where = Path(run.get("_path") or run.get("run_dir") or ".")
     best, key = None, None
     for p in where.glob("eval_*frames_*ep_seed*.json"):
         m = _EVAL.match(p.name)
@@ -97,6 +98,33 @@ def lever_table(cells: dict[tuple[str, str, str], Any], variant: str = "superior
         for lab in bases + presets:
             rows.append([task, *_row(lab, cells[(task, lab, variant)].runs)])
     return (["task", *HEADER], rows) if rows else None
+
+
+FINAL_HEADER = ["task", "label", "heuristic", "seeds", "final actor %", "heuristic % (same episodes)",
+                "actor − heuristic (points)", "McNemar p per seed", "seeds above (p < 0.05)", "episodes", "frames"]
+
+
+def final_table(cells: dict[tuple[str, str, str], Any]):
+    """``(header, rows)``: every (task, label, heuristic) whose runs have a final ``eval_run``
+    with the heuristic on the same episodes (issue 21's "surpass the heuristic" test): the
+    actor's and the heuristic's success over seeds, their difference, each seed's exact McNemar
+    p and how many seeds are significantly above their heuristic; ``None`` if no run has one."""
+    rows = []
+    for (task, lab, var), cell in sorted(cells.items()):
+        evals = [e for e in (final_eval(r) for r in cell.runs) if e and "heuristic" in e and "paired" in e]
+        if not evals:
+            continue
+        actor = [e["success"] for e in evals]
+        heur = [e["heuristic"]["success"] for e in evals]
+        above = sum(1 for e in evals if e["paired"]["mcnemar_p"] < 0.05 and e["success"] > e["heuristic"]["success"])
+        rows.append([
+            task, lab, var, f"{len(evals)}/{len(cell.runs)}", _mean(actor, 1, 100.0), _mean(heur, 1, 100.0),
+            _mean([a - h for a, h in zip(actor, heur)], 1, 100.0),
+            ", ".join(f"{e['paired']['mcnemar_p']:.2g}" for e in evals), f"{above}/{len(evals)}",
+            "/".join(map(str, sorted({e["episodes"] for e in evals}))),
+            _mean([r.get("total_frames") for r in cell.runs], 0),
+        ])
+    return (FINAL_HEADER, rows) if rows else None
 
 
 def runs_in_progress(root: str | Path) -> list[list[str]]:
