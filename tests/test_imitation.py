@@ -91,10 +91,10 @@ def test_bc_moves_the_mode_to_the_expert_action_and_ignores_other_rows():
 
 def _gail():
     pi, disc = actor(), StateActionNet(OBS, 1, (32,))
-    module = TensorDictModule(_Sig(disc), in_keys=["observation_goal", "action"], out_keys=["d_logits"])
+    module = TensorDictModule(_Sig(disc.head), in_keys=["disc_observation", "action"], out_keys=["d_logits"])
     sac = SACLoss(pi, qvalue(), num_qvalue_nets=2, delay_qvalue=True)
     sac.make_value_estimator(gamma=0.9)
-    return pi, AdversarialIRLLoss(sac, pi, kind="gail", discriminator=module, gamma=0.9)
+    return pi, AdversarialIRLLoss(sac, pi, kind="gail", discriminator=module, disc_norm=disc.norm, gamma=0.9)
 
 
 def test_gail_discriminator_separates_expert_from_policy_rows_and_rewards_the_expert():
@@ -234,3 +234,15 @@ def test_the_optimizer_holds_the_discriminator_at_its_own_rate_and_no_target_met
     opt = make_optimizer(ValueDICELoss(pi, StateActionNet(OBS, 1, (8,))), lr=1e-5, extra_lr=1e-3)
     assert sorted(g["lr"] for g in opt.param_groups) == [1e-5, 1e-3]
     assert isinstance(make_target_updater(BCLoss(pi), "none"), NoTargets)
+
+
+def test_penalties_act_in_the_normalised_space_so_a_constant_input_does_not_blow_them_up():
+    net = StateActionNet(OBS, 1, (16,))
+    data = torch.randn(512, OBS)
+    data[:, 1] = 0.3  # an entry that never varies: its std is the normaliser's floor (0.01)
+    net.norm.update(data)
+    a, b = [data[:64], torch.full((64, 1), A_E)], [data[64:128] + 1e-3, torch.full((64, 1), A_P)]
+    raw = gradient_penalty(net, a, b, target=0.0).item()
+    normalised = net.penalty(a, b).item()
+    assert raw > 100 * gradient_penalty(net.head, [net.norm(a[0]), a[1]], [net.norm(b[0]), b[1]], target=0.0).item()
+    assert normalised < 10.0

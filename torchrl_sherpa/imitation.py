@@ -62,8 +62,23 @@ def expert_mask(td: TensorDictBase, source_key=SOURCE_KEY) -> torch.Tensor:
     return (td.get(source_key).reshape(td.shape[0], -1)[:, 0] == HEURISTIC)
 
 
+class _SAHead(nn.Module):
+    """``MLP(x ⊕ a)``: a state-action net after its input normaliser."""
+
+    def __init__(self, mlp: nn.Module) -> None:
+        super().__init__()
+        self.mlp = mlp
+
+    def forward(self, nobs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.mlp(torch.cat([nobs, action], -1))
+
+
 class StateActionNet(nn.Module):
-    """``f(s, a) = MLP(norm(s) ⊕ a)`` → ``[..., 1]`` (a discriminator or ν(s, a)).
+    """``f(s, a) = head(norm(s), a)``, ``head = MLP(· ⊕ a)`` → ``[..., 1]`` (a discriminator or ν(s, a)).
+
+    The gradient penalties act on ``head``, in the normalised input space: an input entry
+    that barely varies (its std at the normaliser's floor) would otherwise scale the input
+    gradient, and the penalty with it, by up to 1/std.
 
     Examples:
         >>> net = StateActionNet(3, 2, (8,))
@@ -74,15 +89,19 @@ class StateActionNet(nn.Module):
     def __init__(self, obs_dim: int, action_dim: int, hidden: Sequence[int] = (256, 256), activation=nn.ReLU) -> None:
         super().__init__()
         self.norm = RunningNorm(obs_dim)
-        self.mlp = MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden),
-                       activation_class=activation)
+        self.head = _SAHead(MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden),
+                                activation_class=activation))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.mlp(torch.cat([self.norm(obs), action], -1))
+        return self.head(self.norm(obs), action)
+
+    def penalty(self, a: Sequence[torch.Tensor], b: Sequence[torch.Tensor]) -> torch.Tensor:
+        """:func:`gradient_penalty` of ``head`` between the ``(obs, action)`` pairs ``a`` and ``b``."""
+        return gradient_penalty(self.head, [self.norm(a[0]), a[1]], [self.norm(b[0]), b[1]])
 
 
 class StateNet(nn.Module):
-    """``h(s) = MLP(norm(s))`` → ``[..., 1]`` (AIRL's shaping term, DemoDICE's ν(s)).
+    """``h(s) = head(norm(s))``, ``head`` an MLP → ``[..., 1]`` (AIRL's shaping term, DemoDICE's ν(s)).
 
     Examples:
         >>> StateNet(3, (8,))(torch.zeros(5, 3)).shape
@@ -92,10 +111,14 @@ class StateNet(nn.Module):
     def __init__(self, obs_dim: int, hidden: Sequence[int] = (256, 256), activation=nn.ReLU) -> None:
         super().__init__()
         self.norm = RunningNorm(obs_dim)
-        self.mlp = MLP(in_features=obs_dim, out_features=1, num_cells=list(hidden), activation_class=activation)
+        self.head = MLP(in_features=obs_dim, out_features=1, num_cells=list(hidden), activation_class=activation)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.mlp(self.norm(obs))
+        return self.head(self.norm(obs))
+
+    def penalty(self, a: Sequence[torch.Tensor], b: Sequence[torch.Tensor]) -> torch.Tensor:
+        """:func:`gradient_penalty` of ``head`` between the observations ``a[0]`` and ``b[0]``."""
+        return gradient_penalty(self.head, [self.norm(a[0])], [self.norm(b[0])])
 
 
 def gradient_penalty(fn, inputs_a: Sequence[torch.Tensor], inputs_b: Sequence[torch.Tensor],
@@ -118,6 +141,11 @@ def gradient_penalty(fn, inputs_a: Sequence[torch.Tensor], inputs_b: Sequence[to
     grads = torch.autograd.grad(out.sum(), mixed, create_graph=True)
     norm = torch.cat([g.reshape(n, -1) for g in grads], -1).norm(dim=-1)
     return (norm - target).pow(2).mean()
+
+
+def _penalty(net: nn.Module, a: Sequence[torch.Tensor], b: Sequence[torch.Tensor]) -> torch.Tensor:
+    """The net's own penalty (in its normalised space) where it has one, else on its raw inputs."""
+    return net.penalty(a, b) if hasattr(net, "penalty") else gradient_penalty(net, a, b)
 
 
 def _log_prob(actor, td: TensorDictBase, action: torch.Tensor) -> torch.Tensor:
@@ -198,7 +226,9 @@ class AdversarialIRLLoss(_Delegating):
     """GAIL or AIRL: a discriminator term, and SAC (``rl``) trained on its reward instead of ``r_env``.
 
     * ``kind="gail"``: ``discriminator`` is a :class:`~tensordict.nn.TensorDictModule` writing
-      ``D(s, a) ∈ (0, 1)`` (the probability that a row is the expert's) at ``"d_logits"``; its
+      ``D(s, a) ∈ (0, 1)`` (the probability that a row is the expert's) at ``"d_logits"`` from
+      ``disc_norm(s)`` (read at ``"disc_observation"``, so that the penalty acts in the
+      normalised space; ``disc_norm`` defaults to the identity) and ``"action"``; its
       loss is TorchRL's :class:`~torchrl.objectives.GAILLoss` (BCE, and with ``gp_lambda > 0``
       its gradient penalty) on the expert rows against as many policy rows; SAC's reward is
       ``-log(1 - D)``.
@@ -231,6 +261,7 @@ class AdversarialIRLLoss(_Delegating):
         actor,
         kind: str = "gail",
         discriminator: TensorDictModule | None = None,
+        disc_norm: nn.Module | None = None,
         g: nn.Module | None = None,
         h: nn.Module | None = None,
         gamma: float = 0.95,
@@ -251,11 +282,14 @@ class AdversarialIRLLoss(_Delegating):
             if discriminator is None:
                 raise ValueError("kind='gail' needs a discriminator (a TensorDictModule writing 'd_logits').")
             self.gail = GAILLoss(discriminator, use_grad_penalty=gp_lambda > 0, gp_lambda=gp_lambda)
-            self.gail.set_keys(expert_observation=obs_key, collector_observation="policy_obs",
+            self.gail.set_keys(expert_observation="disc_observation", collector_observation="policy_obs",
                                collector_action="policy_action")
+            self.disc_norm = disc_norm if disc_norm is not None else nn.Identity()
         else:
             if g is None or h is None:
                 raise ValueError("kind='airl' needs g (a StateActionNet) and h (a StateNet).")
+            if g.norm is not h.norm:
+                h.norm = g.norm  # one normaliser: the penalty acts on f in one normalised space
             self.g, self.h = g, h
 
     @property
@@ -274,13 +308,15 @@ class AdversarialIRLLoss(_Delegating):
         out = {}
         if self.kind == "gail":
             disc = self.gail.discriminator_network
+            norm = self.disc_norm
             if k:
-                dtd = TensorDict({self.obs_key: e.get(self.obs_key)[:k], "action": e.get("action")[:k],
-                                  "policy_obs": p.get(self.obs_key)[:k], "policy_action": p.get("action")[:k]}, [k])
+                dtd = TensorDict({"disc_observation": norm(e.get(self.obs_key)[:k]), "action": e.get("action")[:k],
+                                  "policy_obs": norm(p.get(self.obs_key)[:k]), "policy_action": p.get("action")[:k]}, [k])
                 d = self.gail(dtd)
                 out["loss_discriminator"] = d["loss"]
             with torch.no_grad(), self.gail.discriminator_network_params.to_module(disc):
-                prob = disc(tensordict.select(self.obs_key, "action").copy())["d_logits"]
+                prob = disc(TensorDict({"disc_observation": norm(tensordict.get(self.obs_key)),
+                                        "action": tensordict.get("action")}, tensordict.shape))["d_logits"]
                 reward = -torch.log1p(-prob.clamp(max=1 - 1e-6))
                 out["d_expert"] = prob[m].mean() if bool(m.any()) else prob.new_zeros(())
                 out["d_policy"] = prob[~m].mean() if bool((~m).any()) else prob.new_zeros(())
@@ -294,12 +330,13 @@ class AdversarialIRLLoss(_Delegating):
                 logits = self._airl_f(both) - lp
                 labels = torch.cat([torch.ones(k, 1), torch.zeros(k, 1)]).to(logits)
                 loss_d = F.binary_cross_entropy_with_logits(logits, labels)
-                if self.gp_lambda:
-                    def fn(s, a, s2):
-                        return self.g(s, a) + self.gamma * self.h(s2) - self.h(s)
-                    keys = (self.obs_key, "action", ("next", self.obs_key))
-                    loss_d = loss_d + self.gp_lambda * gradient_penalty(fn, [ek.get(x) for x in keys],
-                                                                        [pk.get(x) for x in keys])
+                if self.gp_lambda:  # on f, in the normalised space of g (and h: the same normaliser)
+                    def fn(ns, a, ns2):
+                        return self.g.head(ns, a) + self.gamma * self.h.head(ns2) - self.h.head(ns)
+
+                    def inputs(td):
+                        return [self.g.norm(td.get(self.obs_key)), td.get("action"), self.g.norm(td.get(("next", self.obs_key)))]
+                    loss_d = loss_d + self.gp_lambda * gradient_penalty(fn, inputs(ek), inputs(pk))
                 out["loss_discriminator"] = loss_d
                 out["d_expert"] = torch.sigmoid(logits[:k]).mean().detach()
                 out["d_policy"] = torch.sigmoid(logits[k:]).mean().detach()
@@ -449,7 +486,7 @@ class ValueDICELoss(LossModule):
         loss_nu = j_nu
         if self.gp_lambda and p.shape[0]:
             k = min(e.shape[0], p.shape[0])
-            loss_nu = loss_nu + self.gp_lambda * gradient_penalty(
+            loss_nu = loss_nu + self.gp_lambda * _penalty(
                 self.nu, [e.get(self.obs_key)[:k], e.get("action")[:k]], [p.get(self.obs_key)[:k], p.get("action")[:k]])
         return TensorDict({"loss_nu": loss_nu, "loss_actor": -j_pi, "valuedice_j": j_nu.detach()}, [])
 
@@ -508,7 +545,7 @@ class DemoDICELoss(LossModule):
         loss_d = F.binary_cross_entropy_with_logits(logits, labels)
         if self.gp_lambda:
             k = min(se.shape[0], su.shape[0])
-            loss_d = loss_d + self.gp_lambda * gradient_penalty(self.disc, [se[:k], ae[:k]], [su[:k], au[:k]])
+            loss_d = loss_d + self.gp_lambda * _penalty(self.disc, [se[:k], ae[:k]], [su[:k], au[:k]])
         reward = logits[se.shape[0]:].detach().squeeze(-1)
         nt = (~u.get(("next", "terminated"), torch.zeros_like(u.get(("next", "done"))))).float().squeeze(-1)
         nu_s, nu_s2 = self.nu(su).squeeze(-1), self.nu(u.get(("next", self.obs_key))).squeeze(-1)
@@ -520,7 +557,7 @@ class DemoDICELoss(LossModule):
         loss_nu = (1 - self.gamma) * init + scale * (torch.logsumexp(adv / scale, 0) - math.log(adv.numel()))
         if self.gp_lambda:
             k = min(se.shape[0], su.shape[0])
-            loss_nu = loss_nu + self.gp_lambda * gradient_penalty(self.nu, [su[:k]], [se[:k]])
+            loss_nu = loss_nu + self.gp_lambda * _penalty(self.nu, [su[:k]], [se[:k]])
         w = torch.softmax(adv.detach() / scale, 0) * adv.numel()
         with self.actor_network_params.to_module(self.actor_network):
             lp = _log_prob(self.actor_network, u, au)

@@ -172,10 +172,11 @@ def make_il_loss(cfg: DictConfig, env, actor, qvalue, ctx: BuildContext | None =
     if name == "gail":
         disc = StateActionNet(obs, act, hidden, a)
         nets = [disc]
-        module = TensorDictModule(_Sig(disc), in_keys=[POLICY_OBS_KEY, "action"], out_keys=["d_logits"])
+        module = TensorDictModule(_Sig(disc.head), in_keys=["disc_observation", "action"], out_keys=["d_logits"])
     elif name == "airl":
         g, h = StateActionNet(obs, act, hidden, a), StateNet(obs, hidden, a)
-        nets = [g, h]
+        h.norm = g.norm  # one normaliser for f = g + γh' - h (fitted once)
+        nets = [g]
     elif name == "valuedice":
         nets = [StateActionNet(obs, act, hidden, a)]
     else:  # demodice
@@ -184,7 +185,7 @@ def make_il_loss(cfg: DictConfig, env, actor, qvalue, ctx: BuildContext | None =
         _fit(nets, data)
     if name in ("gail", "airl"):
         rl = make_sac_loss(actor, qvalue, gamma=gamma, alpha_init=cfg.optim.alpha_init)
-        kw = {"discriminator": module} if name == "gail" else {"g": nets[0], "h": nets[1]}
+        kw = {"discriminator": module, "disc_norm": nets[0].norm} if name == "gail" else {"g": nets[0], "h": nets[1]}
         return rl, AdversarialIRLLoss(rl, actor, kind=name, gamma=gamma, gp_lambda=il.gp_lambda, **kw)
     if name == "valuedice":
         loss = ValueDICELoss(actor, nets[0], gamma=gamma, alpha=il.valuedice_alpha, gp_lambda=il.gp_lambda)
