@@ -99,6 +99,28 @@ def test_minari_round_trip_keeps_every_step(reach_demos, tmp_path, monkeypatch):
     assert load_manifest(tmp_path / "back")["heuristic"] == "minari:fetchreach/heuristic-v0"
 
 
+class _SecondEnvFails(torch.nn.Module):
+    """The reach heuristic (with its phase entry) in env 0; env 1 is driven away from its goal."""
+
+    def __init__(self):
+        super().__init__()
+        self.h = make_heuristic("FetchReach-v4")
+
+    def forward(self, td):
+        td = self.h(td)
+        action = td["action"].clone()
+        action[1] = 1.0
+        return td.set("action", action)
+
+
+def test_failed_heuristic_and_random_episodes_make_one_suboptimal_set():
+    env = make_env("FetchReach-v4", num_envs=2, seed=0)
+    demos = collect_demos(env, _SecondEnvFails(), "FetchReach-v4", episodes=2, random_episodes=1)
+    assert demos.manifest["episodes_played"] == 4 and demos.manifest["success_rate"] == 0.5
+    assert demos.suboptimal.shape[0] == 3 * 50  # two failed heuristic episodes and a random one
+    assert "heuristic_phase" in demos.data.keys() and "heuristic_phase" not in demos.suboptimal.keys()
+
+
 def _rows(n: int, source: int) -> TensorDict:
     return TensorDict({"x": torch.full((n, 1), float(source)), "relay_source": torch.full((n, 1), source)}, [n])
 

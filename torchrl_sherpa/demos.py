@@ -194,7 +194,9 @@ def collect_demos(
     data.set("relay_source", torch.full((data.shape[0], 1), HEURISTIC, dtype=torch.int64))
     subopt = None
     if failed:
-        subopt = torch.cat(failed, 0)
+        # the failed heuristic episodes carry the heuristic's own entries (its phase), random ones do not
+        common = set.intersection(*(set(ep.keys(True, True)) for ep in failed))
+        subopt = torch.cat([ep.select(*common) for ep in failed], 0)
         subopt.set("relay_source", torch.full((subopt.shape[0], 1), ACTOR, dtype=torch.int64))
     manifest = {
         "format": DEMO_FORMAT, "task": task, "heuristic": heuristic_name, "seed": int(seed),

@@ -65,7 +65,7 @@ class ILConfig:
 
     hidden: List[int] = field(default_factory=lambda: [256, 256])  #: discriminator / ν / g, h layers
     lr: float = 3.0e-4  #: their Adam learning rate
-    #: the actor's learning rate (null: optim.lr); iq_learn and valuedice set a slower actor
+    #: the actor's learning rate in the IL methods (null: optim.lr); lower: the two-timescale setting
     actor_lr: Optional[float] = None
     gp_lambda: float = 10.0  #: weight of the one-centred (WGAN-GP) gradient penalty of every discriminator and ν
     chi2_alpha: float = 0.5  #: IQ-Learn's χ² regulariser: 1/(4 α) E[(Q - γV')²]
