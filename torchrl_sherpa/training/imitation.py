@@ -124,7 +124,8 @@ def demo_data(ctx: BuildContext):
         path = Path(ctx.run_dir) / "demos"
         if not (path / "manifest.json").exists():
             collect_task_demos(cfg.env.task, path, int(cfg.demos.episodes), heuristic=ctx.heuristic,
-                               variant=str(cfg.heuristic.variant), seed=int(cfg.seed) + 20_000,
+                               variant=str(cfg.heuristic.variant), source=cfg.heuristic.get("source"),
+                               seed=int(cfg.seed) + 20_000,
                                num_envs=max(1, int(cfg.eval.num_envs)), max_tries=cfg.demos.max_tries,
                                random_episodes=int(cfg.demos.random_episodes))
     layout = observation_layout(ctx.env.fake_tensordict())
@@ -142,10 +143,10 @@ def demo_data(ctx: BuildContext):
 
 
 def _fit(nets: list[nn.Module], obs: torch.Tensor) -> None:
-    for net in nets:
-        for m in net.modules():
-            if isinstance(m, RunningNorm):
-                m.update(obs)
+    """Fits each distinct input normaliser of ``nets`` once (AIRL's g and h share theirs)."""
+    norms = {id(m): m for net in nets for m in net.modules() if isinstance(m, RunningNorm)}
+    for m in norms.values():
+        m.update(obs)
 
 
 def make_il_loss(cfg: DictConfig, env, actor, qvalue, ctx: BuildContext | None = None):
@@ -176,7 +177,7 @@ def make_il_loss(cfg: DictConfig, env, actor, qvalue, ctx: BuildContext | None =
     elif name == "airl":
         g, h = StateActionNet(obs, act, hidden, a), StateNet(obs, hidden, a)
         h.norm = g.norm  # one normaliser for f = g + γh' - h (fitted once)
-        nets = [g]
+        nets = [g, h]
     elif name == "valuedice":
         nets = [StateActionNet(obs, act, hidden, a)]
     else:  # demodice
