@@ -117,6 +117,10 @@ def test_failed_heuristic_and_random_episodes_make_one_suboptimal_set():
     env = make_env("FetchReach-v4", num_envs=2, seed=0)
     demos = collect_demos(env, _SecondEnvFails(), "FetchReach-v4", episodes=2, random_episodes=1)
     assert demos.manifest["episodes_played"] == 4 and demos.manifest["success_rate"] == 0.5
+    # a round's successes beyond the number asked for are played, not kept, and still count
+    three = collect_demos(make_env("FetchReach-v4", num_envs=2, seed=0), make_heuristic("FetchReach-v4"),
+                          "FetchReach-v4", episodes=3)
+    assert (three.episodes, three.manifest["episodes_played"], three.manifest["success_rate"]) == (3, 4, 1.0)
     assert demos.suboptimal.shape[0] == 3 * 50  # two failed heuristic episodes and a random one
     assert "heuristic_phase" in demos.data.keys() and "heuristic_phase" not in demos.suboptimal.keys()
 

@@ -169,12 +169,13 @@ def collect_demos(
     probe = min(100, max_tries)
     env.set_seed(int(seed))
     n_env = env.batch_size.numel() if env.batch_size else 1
-    kept, failed, played, won = [], [], 0, 0
+    kept, failed, played, won, succeeded = [], [], 0, 0, 0
     while won < episodes and played < max_tries:
         for rollout in _rounds(env, heuristic, n_env, max_steps, ExplorationType.RANDOM):
             eps, success = _episodes(rollout, played)
             for ep, ok in zip(eps, success.tolist()):
                 played += 1
+                succeeded += int(ok)
                 if ok and won < episodes:
                     kept.append(ep)
                     won += 1
@@ -201,7 +202,7 @@ def collect_demos(
     manifest = {
         "format": DEMO_FORMAT, "task": task, "heuristic": heuristic_name, "seed": int(seed),
         "episodes": won, "rows": int(data.shape[0]), "episodes_played": played,
-        "success_rate": round(won / played, 4) if played else None,
+        "success_rate": round(succeeded / played, 4) if played else None,  # every success, kept or not
         "suboptimal_rows": 0 if subopt is None else int(subopt.shape[0]),
         "random_episodes": int(random_episodes), "max_steps": max_steps,
         "layout": observation_layout(data),

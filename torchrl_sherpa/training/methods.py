@@ -11,6 +11,9 @@ td3_her  TD3 actor + Gaussian noise           one HER buffer        TD3
 heuristic the heuristic alone (learns nothing) –                    –
 ======== ==================================== ===================== ===========================
 
+The imitation-learning baselines (bc, gail, airl, iq_learn, valuedice, demodice) are entries of
+the same registry, made in :mod:`torchrl_sherpa.training.imitation`.
+
 A :class:`Method` says how it collects (``collect``), which buffers it fills (``replay``), which
 agent and loss it trains (``agent``, ``wrap_loss``), on which heuristic share its input
 normaliser is fitted, its target-update default and its own config checks. :func:`build_method`
