@@ -184,6 +184,21 @@ def test_each_il_method_trains_checkpoints_and_evaluates_end_to_end(method, reac
     assert result["episodes"] == 2
 
 
+def test_valuedice_runs_nu_ahead_of_its_actor_unless_told_otherwise(reach_demos, tmp_path):
+    from torchrl_sherpa.training import build_run
+
+    path, _ = reach_demos
+    rates = {}
+    for name, extra in (("default", []), ("set", ["il.lr=5e-4", "il.actor_lr=2e-4"])):
+        cfg = make_config([*TINY, "method=valuedice", f"demos.path={path}", "demos.episodes=6", *extra])
+        run = build_run(cfg, tmp_path / name)
+        nu = {id(p) for p in run.loss.nu.parameters()}
+        rates[name] = sorted((g["lr"], any(id(p) in nu for p in g["params"])) for g in run.optimizer.param_groups)
+        run.collector.shutdown()
+    assert rates["default"] == [(1e-4, False), (1e-3, True)]  # the actor, then ν
+    assert rates["set"] == [(2e-4, False), (5e-4, True)]
+
+
 def test_an_il_run_without_demos_path_collects_them_into_its_directory_and_resumes(tmp_path):
     run = tmp_path / "run"
     cfg = make_config([*TINY, "method=gail", "demos.episodes=3", "demos.random_episodes=0",

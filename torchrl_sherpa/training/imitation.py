@@ -39,7 +39,7 @@ from torchrl_sherpa.normalization import RunningNorm
 from torchrl_sherpa.training.factories import _activation, make_sac_loss
 from torchrl_sherpa.training.methods import BuildContext, Method, actor_policy, register_method
 
-__all__ = ["DemosConfig", "IL_METHODS", "ILConfig", "collect_task_demos", "demo_data", "demo_replay", "make_il_loss"]
+__all__ = ["DemosConfig", "IL_METHODS", "IL_RATES", "ILConfig", "il_rates", "collect_task_demos", "demo_data", "demo_replay", "make_il_loss"]
 
 log = logging.getLogger(__name__)
 
@@ -64,14 +64,35 @@ class ILConfig:
     """The knobs of the IL losses (their sources and reasons: docs/methods.md)."""
 
     hidden: List[int] = field(default_factory=lambda: [256, 256])  #: discriminator / ν / g, h layers
-    lr: float = 3.0e-4  #: their Adam learning rate
-    #: the actor's learning rate in the IL methods (null: optim.lr); lower: the two-timescale setting
+    #: their Adam learning rate (null: the method's own, :data:`IL_RATES`: 1e-3 for ValueDICE's ν, else 3e-4)
+    lr: Optional[float] = None
+    #: the actor's (null: the method's own: 1e-4 for ValueDICE, else optim.lr); lower: two timescales
     actor_lr: Optional[float] = None
     gp_lambda: float = 10.0  #: weight of the one-centred (WGAN-GP) gradient penalty of every discriminator and ν
     chi2_alpha: float = 0.5  #: IQ-Learn's χ² regulariser: 1/(4 α) E[(Q - γV')²]
     iq_temperature: float = 0.01  #: IQ-Learn's fixed entropy temperature (the authors': 0.01)
     valuedice_alpha: float = 0.1  #: ValueDICE's replay mixing weight
     demodice_alpha: float = 0.05  #: DemoDICE's KL weight
+
+
+#: ``(il.lr, il.actor_lr)`` where the config leaves them null: ValueDICE's ν must outpace its actor
+#: (the authors' code: ν 1e-3, actor 1e-5); at equal rates it reached 45% on FetchReach-v4 at
+#: 5,000 env steps, with ν 1e-3 and the actor 1e-4 100% (docs/methods.md)
+IL_RATES = {"valuedice": (1.0e-3, 1.0e-4)}
+_DEFAULT_RATES = (3.0e-4, None)
+
+
+def il_rates(cfg: DictConfig) -> dict:
+    """The optimiser's ``extra_lr`` (discriminator, ν) and ``actor_lr`` for an IL run.
+
+    Examples:
+        >>> from torchrl_sherpa.training import make_config
+        >>> il_rates(make_config(["method=valuedice"])), il_rates(make_config(["method=gail", "il.lr=1e-3"]))
+        ({'extra_lr': 0.001, 'actor_lr': 0.0001}, {'extra_lr': 0.001, 'actor_lr': None})
+    """
+    lr, actor = IL_RATES.get(str(cfg.method), _DEFAULT_RATES)
+    return {"extra_lr": float(cfg.il.lr) if cfg.il.lr is not None else lr,
+            "actor_lr": float(cfg.il.actor_lr) if cfg.il.actor_lr is not None else actor}
 
 
 def _obs_dim(env) -> int:
@@ -262,5 +283,5 @@ for _name in IL_METHODS:
     register_method(Method(
         _name, _DESCRIPTIONS[_name], collect=actor_policy, replay=demo_replay, make_loss=make_il_loss,
         norm_heuristic_share=0.5, target_update=_TARGETS[_name], phase_rewards=False, validate=_check_il,
-        category="IL",
+        category="IL", optim_rates=il_rates,
     ), config_group=False)  # their config group files: recipes/config/method/<name>.yaml

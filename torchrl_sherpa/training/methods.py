@@ -207,6 +207,7 @@ class Method:
         make_loss: ``(cfg, env, actor, qvalue, ctx) -> (base_loss, loss)`` for a loss other than
             SAC/TD3 (the IL methods; ``ctx`` is ``None`` when a checkpoint's actor is rebuilt).
         category: its group in Table I: ``IL``, ``RL``, ``RL+Heu`` or ``Heuristic``.
+        optim_rates: ``cfg -> {"extra_lr": ..., "actor_lr": ...}`` for the optimiser (the IL methods).
 
     Examples:
         >>> m = Method("sherpa_soft", "SHERPA with Polyak targets", collect=relay_policy,
@@ -228,6 +229,7 @@ class Method:
     validate: Callable[[DictConfig], None] | None = None
     make_loss: Callable | None = None
     category: str = "RL"
+    optim_rates: Callable[[DictConfig], dict] | None = None
 
     @property
     def learns(self) -> bool:

@@ -153,8 +153,8 @@ def build_run(
     fused = cfg.optim.fused
     # the trained loss: it owns the base loss's parameters and any of its own (an IL discriminator)
     optimizer = make_optimizer(parts.loss, lr=cfg.optim.lr, alpha_lr=cfg.optim.alpha_lr,
-                               fused=None if fused == "auto" else fused, extra_lr=cfg.il.lr,
-                               actor_lr=cfg.il.actor_lr if get_method(cfg.method).category == "IL" else None)
+                               fused=None if fused == "auto" else fused,
+                               **(method.optim_rates(cfg) if method.optim_rates is not None else {}))
     kind = method.target_update if cfg.optim.target_update == "auto" else cfg.optim.target_update
     target_updater = make_target_updater(parts.base_loss, kind, cfg.optim.hard_update_interval, cfg.optim.tau)
     if start_frames:
