@@ -237,9 +237,10 @@ def test_collect_demos_recipe_writes_a_demo_directory_and_refuses_a_bad_task(tmp
     assert bad.returncode == 2 and "out=<dir>" in bad.stderr
 
 
-#: the budget at which each IL method reaches >= 90% on FetchReach-v4 (500 demos, seed 0);
-#: measured in docs/results/il/, where the runs and their curves are
-IL_BUDGET = {"bc": 2000, "gail": 10000, "airl": 10000, "iq_learn": 10000, "valuedice": 10000, "demodice": 5000}
+#: env steps within which each IL method is to reach >= 90% on FetchReach-v4 (500 demonstrations,
+#: seed 0): every one of them did within 5,000 in the runs of docs/results/il/ (evaluated every
+#: 2,500 steps there); GAIL, AIRL and ValueDICE only at their last evaluation, so they get twice that
+IL_BUDGET = {"bc": 5000, "gail": 10000, "airl": 10000, "iq_learn": 5000, "valuedice": 10000, "demodice": 5000}
 
 
 @pytest.mark.long
