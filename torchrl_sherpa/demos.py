@@ -357,6 +357,8 @@ class DemoReplay:
         self.demos, self.second, self.batch_size = demos, second, int(batch_size)
         self.source_key, self.keys = source_key, None if keys is None else list(dict.fromkeys([*keys, source_key]))
         self.learning_starts = int(learning_starts) if second == "online" else 0
+        if self.keys is not None:  # once here, not on every sample: the demo rows keep what the loss reads
+            self.demos = demo_buffer(demos[:].select(*self.keys, strict=False))
         self.online = _buffer(capacity) if second == "online" else None
         self.union = None
         if second == "union":
