@@ -83,7 +83,10 @@ def test_grid_fields_cannot_be_overridden_directly():
 
 
 PRESETS = ROOT / "recipes" / "sweeps"
-ALL_METHODS = ("sherpa", "herpa", "heuristic", "rlingua", "sac_her", "td3_her")  # with the lead's trainer
+def _registered() -> tuple[str, ...]:
+    from torchrl_sherpa.training import METHODS
+
+    return tuple(METHODS)  # every method of the registry, the IL ones included
 
 
 @pytest.mark.parametrize("name", ["table_i", "table_ii", "fig3", "fig4", "fig5"])
@@ -93,7 +96,7 @@ def test_paper_presets_are_valid_grids(name):
     grid, rest = parse_sweep_args([f"preset={name}"], PRESETS)
     assert set(grid["tasks"]) <= set(TASKS) and len(grid["seeds"]) == 5 and rest == []
     for label in grid["methods"]:
-        parse_method_label(label, known=ALL_METHODS)
+        parse_method_label(label, known=_registered())
 
 
 def test_preset_keys_given_beside_it_win(tmp_path):
