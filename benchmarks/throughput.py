@@ -8,6 +8,11 @@ components alone (env step, heuristic, actor forward, sampling, update with fuse
 and one update by kind of op (matmul, element-wise, plumbing, optimizer, Python between ops).
 
     python benchmarks/throughput.py --task FetchPush-v4 --steps 1500
+    python benchmarks/throughput.py --compile --device cuda   # the run's compile.update=true, on a GPU
+
+``--compile`` runs our loop with ``compile.update=true`` and adds the isolated update eager vs
+compiled, interleaved on one batch (``compiled_update``); ``--device`` puts our networks and SB3's
+on that device (the envs stay on the CPU).
 
 Needs the ``bench`` extra (``pip install -e .[bench]``).
 """
@@ -62,7 +67,7 @@ def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, see
                 f"env.task={task}", f"seed={seed}", f"collector.total_frames={learning_starts + steps}",
                 f"collector.learning_starts={learning_starts}", f"collector.frames_per_batch={frames_per_batch}",
                 "eval.every_frames=100000000", "eval.episodes=1", "eval.num_envs=1",
-                "checkpoint.every_frames=0", "logger.backend=none", "progress_bar=false", *overrides,
+                "checkpoint.every_frames=100000000", "logger.backend=none", "progress_bar=false", *overrides,
             ],
         )
     acc: dict = {}
@@ -115,6 +120,31 @@ def median_ms(fn, n: int, blocks: int = 5) -> float:
             fn()
         times.append(1e3 * (time.perf_counter() - t) / n)
     return sorted(times)[len(times) // 2]
+
+
+def compiled_update(run, n: int = 20, rounds: int = 3) -> dict:
+    """One update (loss, backward, the run's Adam) eager and with the loss forward compiled as
+    ``compile.update=true`` does it, interleaved on one replay batch: median ms of each, and the
+    first compiled call's seconds (the compilation)."""
+    from torchrl_sherpa.training.compiling import compiled_loss
+
+    batch = run.replay.sample()
+    loss_c = compiled_loss(run.loss)
+
+    def compiled():
+        losses = loss_c(batch)
+        sum(v for k, v in losses.items() if k.startswith("loss")).backward()
+        run.optimizer.step()
+        run.optimizer.zero_grad(set_to_none=True)
+
+    t = time.perf_counter()
+    compiled()
+    compile_s = time.perf_counter() - t
+    eager, comp = [], []
+    for _ in range(rounds):
+        eager.append(median_ms(lambda: sac_update(run, batch), n, blocks=3))
+        comp.append(median_ms(compiled, n, blocks=3))
+    return {"eager_ms": sorted(eager)[rounds // 2], "compiled_ms": sorted(comp)[rounds // 2], "compile_s": compile_s}
 
 
 def profile(run, task: str, n: int = 200) -> dict:
@@ -274,7 +304,7 @@ def matmul_floor_ms(ops, repeats: int = 30) -> float:
     return 1e3 * sorted(times)[len(times) // 2]
 
 
-def sb3(task: str, steps: int, learning_starts: int, seed: int = 0) -> dict:
+def sb3(task: str, steps: int, learning_starts: int, seed: int = 0, device: str = "cpu") -> dict:
     import gymnasium as gym
     from stable_baselines3 import SAC, HerReplayBuffer
     from stable_baselines3.common.callbacks import BaseCallback
@@ -296,7 +326,7 @@ def sb3(task: str, steps: int, learning_starts: int, seed: int = 0) -> dict:
         "MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
         replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
         batch_size=512, learning_starts=learning_starts, train_freq=1, gradient_steps=1,
-        policy_kwargs=dict(net_arch=[256, 256, 256]), seed=seed, device="cpu", verbose=0,
+        policy_kwargs=dict(net_arch=[256, 256, 256]), seed=seed, device=device, verbose=0,
     )
     model.learn(learning_starts + steps, callback=Mark())
     return {"steps_per_s": (marks["f1"] - marks["f0"]) / (marks["t1"] - marks["t0"])}
@@ -309,18 +339,23 @@ def main() -> None:
     p.add_argument("--learning-starts", type=int, default=1000)
     p.add_argument("--frames-per-batch", type=int, default=10)
     p.add_argument("--json", default=None, help="also write the figures here")
+    p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:<n> (our networks and SB3's)")
+    p.add_argument("--compile", action="store_true", help="our loop with compile.update=true, plus eager vs compiled")
     a = p.parse_args()
-    r_ours = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch)
+    overrides = [f"device={a.device}", *(["compile.update=true"] if a.compile else [])]
+    r_ours = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch, overrides=overrides)
     run = r_ours.pop("run")
+    compiled = compiled_update(run) if a.compile else None
     prof = profile(run, a.task)
     ops = update_matmuls(run)  # one recorded update serves both figures
     gflop = update_matmul_gflop(ops)
     floor_ms = matmul_floor_ms(ops)
     by_op = update_by_op(run)
-    r_sb3 = sb3(a.task, a.steps, a.learning_starts)
+    r_sb3 = sb3(a.task, a.steps, a.learning_starts, device=a.device)
     ratio = r_ours["steps_per_s"] / r_sb3["steps_per_s"]
     out = {
-        "task": a.task, "steps": a.steps, "machine": f"{platform.processor() or platform.machine()}, "
+        "task": a.task, "steps": a.steps, "device": a.device, "compile": a.compile, "compiled_update": compiled,
+        "machine": f"{platform.processor() or platform.machine()}, "
         f"{torch.get_num_threads()} torch threads", "torch": torch.__version__,
         "ours_steps_per_s": r_ours["steps_per_s"], "sb3_steps_per_s": r_sb3["steps_per_s"], "ratio": ratio,
         "in_loop_ms_per_step": r_ours["in_loop_ms_per_step"], "isolated_ms": prof,
@@ -349,6 +384,9 @@ def main() -> None:
           f"on a batch of 4 {by_op['update_4_ms']:.1f} ms):")
     for k in ("matmul", "elementwise_and_rest", "plumbing", "optimizer", "outside_ops"):
         print(f"  {k:22s} {by_op[k]:7.2f}  ({100 * by_op[k] / by_op['unprofiled_ms']:4.1f}%)")
+    if compiled is not None:
+        print(f"one update, batch 512: eager {compiled['eager_ms']:.1f} ms, compiled {compiled['compiled_ms']:.1f} ms "
+              f"({compiled['eager_ms'] / compiled['compiled_ms']:.2f}x; first compiled call {compiled['compile_s']:.0f} s)")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))
 

@@ -69,6 +69,7 @@ def _rounds(env: EnvBase, policy, num_episodes: int, max_steps: int, exploration
     before anything is reset: what :func:`~torchrl_sherpa.video.render_episode` renders.
     """
     n = env.batch_size.numel() if env.batch_size else 1
+    policy = _on_env_device(policy, env)
     if callback is not None and n != 1:
         raise ValueError(f"evaluate(callback=...) plays a single env; this one has batch size {tuple(env.batch_size)}.")
     with set_exploration_type(exploration):
@@ -78,6 +79,19 @@ def _rounds(env: EnvBase, policy, num_episodes: int, max_steps: int, exploration
             else:
                 td = env.rollout(max_steps, policy, break_when_any_done=False, auto_reset=True)
             yield td.reshape(-1, td.shape[-1])
+
+
+def _on_env_device(policy, env: EnvBase):
+    """``policy``, or, when its parameters live on another device than ``env`` (a CUDA actor, CPU
+    envs), a callable that moves each step's tensordict to the policy's device and back."""
+    try:
+        device = next(iter(policy.parameters())).device
+    except (AttributeError, StopIteration, TypeError):
+        return policy
+    if env.device is None or device == env.device:
+        return policy
+    back = env.device
+    return lambda td: policy(td.to(device)).to(back)
 
 
 def _single_episode(env: EnvBase, policy, max_steps: int, callback) -> TensorDictBase:

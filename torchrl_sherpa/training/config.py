@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.heuristics import make_heuristic
+from torchrl_sherpa.training.compiling import CompileConfig, check_compile
 from torchrl_sherpa.training.labels import register_resolvers
 from torchrl_sherpa.training.imitation import DemosConfig, ILConfig
 from torchrl_sherpa.training.levers import PRESET_DIR, check_levers, load_preset, preset_names
@@ -223,6 +224,7 @@ class SherpaConfig:
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     replay_buffer: ReplayBufferConfig = field(default_factory=ReplayBufferConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
+    compile: CompileConfig = field(default_factory=CompileConfig)  #: the update's speed options
     network: NetworkConfig = field(default_factory=NetworkConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
@@ -354,6 +356,7 @@ def validate_config(cfg: DictConfig) -> None:
     method = get_method(cfg.method)  # ValueError naming known methods
     check_ranges(cfg)
     check_device(cfg.device)
+    check_compile(cfg)
     if any(int(h) < 1 for h in cfg.network.hidden):
         raise ValueError(f"network.hidden={list(cfg.network.hidden)}: every layer needs >= 1 unit.")
     if cfg.replay_buffer.batch_size > cfg.replay_buffer.size:

@@ -22,6 +22,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from torchrl.trainers import DefaultOptimizationStepper, Trainer
 
+from torchrl_sherpa.training.compiling import compiled_loss, update_function
 from torchrl_sherpa.training.config import check_stop_at
 from torchrl_sherpa.training.evaluation import evaluate
 
@@ -46,6 +47,10 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
     on every k-th update; it is still computed and logged. ``autocast`` (``torch.bfloat16``)
     computes the loss forward under :func:`torch.autocast` on ``device_type`` (``optim.autocast``;
     the backward pass follows the forward's dtypes, the parameters and Adam stay float32).
+    ``compile`` (the run's ``compile`` section, :mod:`~torchrl_sherpa.training.compiling`):
+    ``update`` compiles the loss forward, ``cudagraphs`` runs the whole update as one CUDA graph,
+    and ``check_every=k > 1`` checks the losses once every k updates, after the steps, from a flag
+    kept on the device (both of these only raise: they cannot skip a batch already stepped).
 
     Examples:
         >>> stepper = GuardedOptimizationStepper("skip", {"loss_actor": 2})
@@ -55,9 +60,27 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
 
     def __init__(self, on_nonfinite: str = "raise", delayed_terms: dict[str, int] | None = None,
                  max_skipped: float = 0.5, window: int = 100, autocast: torch.dtype | None = None,
-                 device_type: str = "cpu") -> None:
+                 device_type: str = "cpu", compile: Any = None, device: torch.device | str | None = None) -> None:
         super().__init__()
         self.autocast, self.device_type = autocast, str(device_type)
+        # where the loss lives: replay samples (stored on the CPU) are moved to a CUDA loss
+        self.device = None if device is None or torch.device(device).type == "cpu" else torch.device(device)
+        # the run's compile section (a DictConfig) or a CompileConfig
+        opts = {} if compile is None else dict(compile) if hasattr(compile, "keys") else vars(compile)
+        self.compile_update, self.compile_mode = bool(opts.get("update", False)), opts.get("mode")
+        self.cudagraphs, self.warmup = bool(opts.get("cudagraphs", False)), int(opts.get("warmup", 3))
+        self.check_every = int(opts.get("check_every", 1))
+        if (self.cudagraphs or self.check_every > 1) and on_nonfinite != "raise":
+            raise ValueError("compile.cudagraphs and compile.check_every > 1 need on_nonfinite='raise'.")
+        if (self.cudagraphs or self.compile_update) and delayed_terms:
+            # a captured graph holds one choice of terms; a compiled backward hands zero gradients
+            # (not None) to the parameters of a term left out, so Adam would still move them
+            what = "compile.cudagraphs=true" if self.cudagraphs else "compile.update=true"
+            raise ValueError(f"{what}: the update alternates its terms ({dict(delayed_terms)}, TD3's delayed actor), "
+                             f"which the compiled update would not reproduce; use {what.replace('true', 'false')}.")
+        self._loss_fn: Callable | None = None
+        self._update: Callable | None = None
+        self._bad: torch.Tensor | None = None  # NaN/inf seen since the last check (check_every > 1)
         if on_nonfinite not in ("raise", "skip"):
             raise ValueError(f"on_nonfinite must be 'raise' or 'skip', got {on_nonfinite!r}.")
         if not 0.0 <= float(max_skipped) <= 1.0 or int(window) < 1:
@@ -71,18 +94,51 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         self.skipped = 0
         self.updates = 0
 
+    def _terms(self, losses: TensorDictBase) -> list[str]:
+        # a delayed term (TD3's actor) enters the gradient on every k-th update only
+        return [k for k in losses.keys() if k.startswith("loss") and self.updates % self.delayed_terms.get(k, 1) == 0]
+
+    def loss_function(self, trainer: Trainer) -> Callable[[TensorDictBase], TensorDictBase]:
+        """The loss forward this stepper calls: the Trainer's, or its compiled twin (``compile.update``)."""
+        if self._loss_fn is None:
+            self._loss_fn = compiled_loss(trainer.loss_module, self.compile_mode) if self.compile_update else trainer.compute_loss
+        return self._loss_fn
+
+    def _step_then_check(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
+        if self._update is None:
+            self._update = update_function(self.loss_function(trainer), trainer.optimizer, self._terms, self.autocast,
+                                           self.device_type, self.cudagraphs, self.warmup)
+        out = self._update(sub_batch)
+        total = out.pop("_total")
+        bad = ~torch.isfinite(total)
+        self._bad = bad if self._bad is None else self._bad | bad
+        self.updates += 1
+        if self.updates % self.check_every == 0:
+            self.check_nonfinite(trainer)
+        return out
+
+    def check_nonfinite(self, trainer: Trainer) -> None:
+        """Raises if a loss was NaN/inf in an update since the last check (``compile.check_every``)."""
+        bad, self._bad = self._bad, None
+        if bad is not None and bool(bad):
+            raise NonFiniteLossError(
+                f"Non-finite loss in one of the {self.check_every} updates up to update {self.updates} (frame "
+                f"{trainer.collected_frames}); its step has been taken. Use compile.check_every=1 and "
+                "compile.cudagraphs=false to stop before the step (or optim.on_nonfinite=skip to skip such batches)."
+            )
+
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
+        if self.device is not None and sub_batch.device != self.device:
+            sub_batch = sub_batch.to(self.device, non_blocking=True)
+        if self.cudagraphs or self.check_every > 1:
+            return self._step_then_check(trainer, sub_batch)
+        loss_fn = self.loss_function(trainer)
         if self.autocast is None:
-            losses = trainer.compute_loss(sub_batch)
+            losses = loss_fn(sub_batch)
         else:
             with torch.autocast(self.device_type, dtype=self.autocast):
-                losses = trainer.compute_loss(sub_batch)
-        # a delayed term (TD3's actor) enters the gradient on every k-th update only
-        terms = {
-            k: v
-            for k, v in losses.items()
-            if k.startswith("loss") and self.updates % self.delayed_terms.get(k, 1) == 0
-        }
+                losses = loss_fn(sub_batch)
+        terms = {k: losses.get(k) for k in self._terms(losses)}
         total = sum(v.float() for v in terms.values())
         finite = bool(torch.isfinite(total))
         self._recent.append(not finite)

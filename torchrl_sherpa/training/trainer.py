@@ -170,7 +170,7 @@ def build_run(
         tags=[*cfg.logger.tags, cfg.env.task, ident["label"], ident["variant"]], job_type=cfg.logger.job_type,
     )
     stepper = GuardedOptimizationStepper(cfg.optim.on_nonfinite, parts.delayed_terms, cfg.optim.max_skipped,
-                                         cfg.optim.skip_window, autocast_dtype(cfg), device.type)
+                                         cfg.optim.skip_window, autocast_dtype(cfg), device.type, cfg.compile, device)
     trainer = Trainer(
         collector=collector, total_frames=cfg.collector.total_frames, frame_skip=1,
         optim_steps_per_batch=max(1, int(round(cfg.collector.frames_per_batch * cfg.optim.utd_ratio))),

@@ -1,0 +1,93 @@
+"""The update's speed options (``compile.*``): each runs on CPU and computes what eager computes."""
+
+import pytest
+import torch
+import torch._inductor.config as inductor_config
+
+from torchrl_sherpa.training import build_run, make_config, validate_config
+from torchrl_sherpa.training.hooks import NonFiniteLossError
+
+BASE = ["env.task=FetchReach-v4", "network.hidden=[32,32]", "logger.backend=none", "progress_bar=false",
+        "collector.total_frames=1000", "network.obs_norm_episodes=1"]
+
+
+def _run(tmp_path, name, *extra):
+    return build_run(make_config([*BASE, *extra]), tmp_path / name)
+
+
+def _batch(run, n=64):
+    td = run.env.rollout(n, break_when_any_done=False).reshape(-1)
+    td.set("relay_source", (torch.arange(td.shape[0]) % 2).unsqueeze(-1))
+    return td
+
+
+def _steps(run, batch, n=2):
+    torch.manual_seed(123)  # the loss's action samples
+    out = [run.stepper.step(run.trainer, batch.clone()) for _ in range(n)]
+    return out, [p.detach().clone() for p in run.loss.parameters()]
+
+
+def _same(a, b, atol=1e-5):
+    (la, pa), (lb, pb) = a, b
+    for x, y in zip(la, lb):
+        keys = [k for k in x.keys() if k.startswith("loss")]
+        assert keys and keys == [k for k in y.keys() if k.startswith("loss")]
+        for k in keys:
+            torch.testing.assert_close(x[k], y[k], atol=atol, rtol=1e-4, msg=f"{k} differs")
+    assert len(pa) == len(pb)
+    for x, y in zip(pa, pb):
+        torch.testing.assert_close(x, y, atol=atol, rtol=1e-4)
+
+
+def test_the_compiled_update_gives_the_eager_losses_and_parameters_on_a_fixed_batch(tmp_path):
+    eager = _run(tmp_path, "eager")
+    compiled = _run(tmp_path, "compiled", "compile.update=true")
+    assert compiled.stepper.compile_update and not eager.stepper.compile_update
+    for x, y in zip(eager.loss.parameters(), compiled.loss.parameters()):
+        assert torch.equal(x, y)  # the same seed, the same networks
+    batch = _batch(eager)
+    # Inductor draws its own random numbers unless told to use eager's generator
+    with inductor_config.patch(fallback_random=True):
+        got = _steps(compiled, batch)
+    _same(_steps(eager, batch), got)
+    assert compiled.stepper.updates == 2 and compiled.stepper.loss_function(compiled.trainer) is not compiled.trainer.compute_loss
+
+
+def test_cudagraphs_and_a_cadenced_nan_check_run_on_cpu_and_match_eager(tmp_path):
+    eager = _run(tmp_path, "eager")
+    batch = _batch(eager)
+    expected = _steps(eager, batch, n=3)
+    graphed = _run(tmp_path, "graphed", "compile.cudagraphs=true", "compile.check_every=2", "compile.warmup=1")
+    _same(expected, _steps(graphed, batch, n=3))
+    assert graphed.stepper.updates == 3
+
+
+def test_a_cadenced_check_raises_at_its_cadence_naming_the_updates(tmp_path):
+    run = _run(tmp_path, "nan", "compile.check_every=3")
+    batch = _batch(run)
+    run.stepper.step(run.trainer, batch.clone())
+    bad = batch.clone()
+    bad["next", "reward"][0] = float("nan")
+    run.stepper.step(run.trainer, bad)  # no host sync here: found at the third update
+    with pytest.raises(NonFiniteLossError, match="one of the 3 updates up to update 3"):
+        run.stepper.step(run.trainer, batch.clone())
+
+
+@pytest.mark.parametrize("overrides, field", [
+    (["compile.mode=fast"], "compile.mode='fast'"),
+    (["compile.check_every=0"], "compile.check_every=0 is out of range"),
+    (["compile.cudagraphs=true", "optim.on_nonfinite=skip"], "compile.cudagraphs=true"),
+    (["compile.check_every=4", "optim.on_nonfinite=skip"], "compile.check_every=4"),
+])
+def test_bad_compile_settings_are_refused_naming_the_field(overrides, field):
+    with pytest.raises(ValueError) as err:
+        validate_config(make_config(["env.task=FetchReach-v4", *overrides]))
+    assert field in str(err.value)
+
+
+@pytest.mark.parametrize("option", ["compile.cudagraphs=true", "compile.update=true"])
+def test_compiled_updates_refuse_a_delayed_actor(tmp_path, option):
+    # measured: compiled, TD3's critic-only updates gave the actor zero gradients (eager: none),
+    # and Adam's momentum moved it; a graph captures one choice of terms
+    with pytest.raises(ValueError, match=f"{option.split('=')[0]}=true: the update alternates its terms"):
+        _run(tmp_path, "td3", "method=td3_her", option)
