@@ -91,3 +91,13 @@ def test_compiled_updates_refuse_a_delayed_actor(tmp_path, option):
     # and Adam's momentum moved it; a graph captures one choice of terms
     with pytest.raises(ValueError, match=f"{option.split('=')[0]}=true: the update alternates its terms"):
         _run(tmp_path, "td3", "method=td3_her", option)
+
+
+def test_a_resume_may_switch_the_speed_options_but_not_the_method():
+    from torchrl_sherpa.training.rundir import ResumeRefused, config_changes, refuse_unsafe
+
+    old = make_config(["env.task=FetchReach-v4"])
+    new = make_config(["env.task=FetchReach-v4", "compile.update=true", "compile.check_every=8"])
+    refuse_unsafe(config_changes(old, new), "resume")  # no error
+    with pytest.raises(ResumeRefused, match="optim.lr"):
+        refuse_unsafe(config_changes(old, make_config(["env.task=FetchReach-v4", "optim.lr=1e-4"])), "resume")

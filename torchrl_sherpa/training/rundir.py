@@ -42,6 +42,8 @@ RESUME_SAFE_KEYS = (
     "eval.video_every", "eval.stop_at_success", "eval.heuristic_baseline", "checkpoint.every_frames",
     "checkpoint.keep", "logger.backend", "logger.project", "logger.exp_name", "logger.log_interval",
     "logger.init_timeout", "logger.group", "logger.tags", "logger.job_type",
+    # the update's speed options compute the same update (tests/test_compile.py)
+    "compile.update", "compile.mode", "compile.cudagraphs", "compile.warmup", "compile.check_every",
 )
 
 
