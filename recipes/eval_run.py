@@ -42,7 +42,8 @@ def main(cfg: DictConfig) -> None:
     try:
         result = evaluate_run(cfg.run, cfg.episodes, seed=cfg.seed, num_envs=cfg.num_envs,
                               checkpoint=cfg.checkpoint, heuristic=cfg.heuristic, device=cfg.device,
-                              outcomes=cfg.outcomes, gamma=cfg.gamma)
+                              outcomes=cfg.outcomes, gamma=cfg.gamma,
+                              heuristic_cache=cfg.get("heuristic_cache"))
     except (FileNotFoundError, ValueError) as err:
         print(f"eval_run: {err}", file=sys.stderr)
         sys.exit(2)

@@ -65,6 +65,25 @@ def test_evaluate_run_outcomes_pair_the_actor_and_the_heuristic_episode_by_episo
     assert evaluate_run(run, episodes=2, num_envs=2, outcomes=True, gamma=0.5)["outcomes"]["gamma"] == 0.5
 
 
+def test_a_heuristic_cache_replays_the_same_paired_result_without_playing_the_heuristic(tiny_sweep, tmp_path, monkeypatch):
+    import torchrl_sherpa.training.run_eval as run_eval
+
+    run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0"
+    first = evaluate_run(run, episodes=4, num_envs=2, heuristic=True, heuristic_cache=tmp_path / "cache")
+    assert len(list((tmp_path / "cache").glob("FetchReach-v4_superior_seed0_4ep_2envs_g0.95_*.json"))) == 1
+
+    def played(*args, **kwargs):
+        raise AssertionError("the heuristic was played again")
+
+    monkeypatch.setattr(run_eval, "evaluate_heuristic", played)
+    again = evaluate_run(run, episodes=4, num_envs=2, heuristic=True, heuristic_cache=tmp_path / "cache")
+    assert again["paired"] == first["paired"] and again["heuristic"]["success"] == first["heuristic"]["success"]
+    with pytest.raises(AssertionError, match="played again"):  # another seed: other episodes, a miss
+        evaluate_run(run, episodes=4, num_envs=2, seed=1, heuristic=True, heuristic_cache=tmp_path / "cache")
+    key = run_eval.heuristic_cache_key
+    assert key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95) != key("FetchReach-v4", "inferior", None, 0, 4, 2, 0.95)
+
+
 @pytest.mark.parametrize("method", ["td3_her", "rlingua"])
 def test_load_actor_of_td3_and_rlingua_runs(tmp_path, method):
     train(cfg_with(*TINY, f"method={method}"), tmp_path)

@@ -4,6 +4,7 @@ episodes: 500
 num_envs: 10
 seed: 0            # evaluation env seed: the same episodes as eval_heuristic.py with this seed
 heuristic: false   # also play the run's heuristic on the same episodes
+heuristic_cache: null  # a directory: keep the heuristic's outcomes there and reuse them for the next run of the same task, heuristic and seed
 outcomes: false    # also: steps to success, discounted return, near misses, per-episode figures
 gamma: null        # discount of the outcomes' returns; null: the run's optim.gamma
 device: cpu

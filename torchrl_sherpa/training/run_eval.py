@@ -7,10 +7,19 @@ same episodes (same env seed and number of envs, same evaluation path: a user he
 checked on a probe env of its own), so the two compare episode for episode (``"paired"``, with
 the exact McNemar p-value). :func:`evaluate_heuristic` is the heuristic alone (the
 "Heuristic" row of the paper's tables).
+
+Every run of a sweep that shares a task, heuristic and evaluation seed plays its heuristic on the
+same episodes; ``heuristic_cache=<dir>`` keeps those outcomes once and reads them back (keyed by
+the task, the heuristic's id and the hash of its code's file, the seed, episodes, envs, γ and the
+simulator and package versions), which halves the cost of evaluating a sweep.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.metadata
+import inspect
+import json
 import math
 import os
 from pathlib import Path
@@ -26,7 +35,7 @@ from torchrl_sherpa.training.labels import heuristic_id
 from torchrl_sherpa.training.methods import get_method, make_actor_and_losses
 from torchrl_sherpa.training.rundir import RunDir
 
-__all__ = ["evaluate_heuristic", "evaluate_run", "load_actor"]
+__all__ = ["evaluate_heuristic", "evaluate_run", "heuristic_cache_key", "load_actor"]
 
 
 def _learned_run(run_dir: str | os.PathLike):
@@ -101,6 +110,48 @@ def evaluate_heuristic(
             **played.to_dict(outcomes=outcomes_gamma is not None)}
 
 
+def heuristic_cache_key(task: str, variant: str, source: str | None, seed: int, episodes: int, num_envs: int,
+                        gamma: float) -> str:
+    """The file name under which ``heuristic_cache`` keeps a heuristic's evaluation: what decides
+    its episodes and outcomes, with the hash of the file that holds the heuristic's code and the
+    versions of the packages that simulate the task (the built-in heuristics' files all count).
+
+    Examples:
+        >>> heuristic_cache_key("FetchReach-v4", "superior", None, 0, 500, 10, 0.95)[:47]
+        'FetchReach-v4_superior_seed0_500ep_10envs_g0.95'
+    """
+    # the heuristic's own file (a user's, or a built-in one) and every file of the built-in package
+    files = [Path(inspect.getfile(type(build_heuristic(task, variant, source, seed=seed))))]
+    files += sorted(Path(inspect.getfile(build_heuristic)).parent.glob("*.py"))
+    code = b"".join(f.read_bytes() for f in files)
+    versions = []
+    for pkg in ("torchrl_sherpa", "torch", "torchrl", "gymnasium", "gymnasium-robotics", "mujoco", "panda-gym", "pybullet"):
+        try:
+            versions.append(f"{pkg}={importlib.metadata.version(pkg)}")
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    digest = hashlib.sha1(code + ";".join(versions).encode()).hexdigest()[:16]
+    return f"{task}_{heuristic_id(variant, source)}_seed{seed}_{episodes}ep_{num_envs}envs_g{gamma:g}_{digest}.json"
+
+
+def _cached_heuristic(cache: str | os.PathLike | None, task: str, cfg, n: int, seed: int, num_envs: int,
+                      gamma: float) -> dict:
+    source = cfg.heuristic.get("source")
+    if cache is None:
+        return evaluate_heuristic(task, cfg.heuristic.variant, n, seed=seed, num_envs=num_envs, source=source,
+                                  outcomes_gamma=gamma)
+    path = Path(cache) / heuristic_cache_key(task, cfg.heuristic.variant, source, seed, n, num_envs, gamma)
+    if path.is_file():
+        return json.loads(path.read_text())
+    h = evaluate_heuristic(task, cfg.heuristic.variant, n, seed=seed, num_envs=num_envs, source=source,
+                           outcomes_gamma=gamma)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(h))
+    os.replace(tmp, path)  # atomic: two evaluations may fill the same entry at once
+    return h
+
+
 def evaluate_run(
     run_dir: str | os.PathLike,
     episodes: int = 500,
@@ -111,6 +162,7 @@ def evaluate_run(
     device: str = "cpu",
     outcomes: bool = False,
     gamma: float | None = None,
+    heuristic_cache: str | os.PathLike | None = None,
 ) -> dict:
     """Success of a run's actor (deterministic, alone) over ``episodes`` seeded episodes, with a 95% interval.
 
@@ -125,6 +177,9 @@ def evaluate_run(
         outcomes: also say how the episodes went (``"outcomes"``:
             :func:`~torchrl_sherpa.evaluation.summarize_outcomes`, with per-episode lists).
         gamma: the discount of the outcomes' returns; default: the run's ``optim.gamma``.
+        heuristic_cache: a directory where the heuristic's outcomes on these episodes are kept
+            and read back by the next run of the same task, heuristic and seed
+            (:func:`heuristic_cache_key`); default: none, the heuristic plays every time.
 
     Returns:
         A dict: ``task``, ``method``, ``run``, ``checkpoint``, ``frames``, ``episodes``, ``seed``,
@@ -152,8 +207,7 @@ def evaluate_run(
     result = {"task": task, "method": cfg.method, "run": str(rundir.path), "checkpoint": str(path),
               "frames": frames, "seed": seed, **played.to_dict(outcomes=outcomes)}
     if heuristic:
-        h = evaluate_heuristic(task, cfg.heuristic.variant, n, seed=seed, num_envs=num_envs,
-                               source=cfg.heuristic.get("source"), outcomes_gamma=gamma)
+        h = _cached_heuristic(heuristic_cache, task, cfg, n, seed, num_envs, gamma)
         a_wins = played.outcomes["success"].tolist()
         h_wins = h["outcomes"]["per_episode"]["success"]
         if not outcomes:
