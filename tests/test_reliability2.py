@@ -316,6 +316,8 @@ def test_ctrl_c_during_setup_is_one_line_not_a_traceback(tmp_path):
         assert proc.poll() is None and time.time() < deadline, proc.stderr.read()[-2000:]
         time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    # a swallowed SIGINT would sleep on and train: exit 0, not 130. The wait is longer than that
+    # sleep so that a loaded machine (once, in a fresh-clone CI beside 3 other jobs) is not a failure
+    out, err = proc.communicate(timeout=180)
     assert proc.returncode == 130 and "Interrupted before training started" in err, err[-2000:]
     assert "Traceback" not in err
