@@ -9,10 +9,13 @@ and one update by kind of op (matmul, element-wise, plumbing, optimizer, Python 
 
     python benchmarks/throughput.py --task FetchPush-v4 --steps 1500
     python benchmarks/throughput.py --compile --device cuda   # the run's compile.update=true, on a GPU
+    python benchmarks/throughput.py --asynchronous            # adds collector.asynchronous=true
 
 ``--compile`` runs our loop with ``compile.update=true`` and adds the isolated update eager vs
 compiled, interleaved on one batch (``compiled_update``); ``--device`` puts our networks and SB3's
-on that device (the envs stay on the CPU).
+on that device (the envs stay on the CPU). ``--asynchronous`` adds our loop with
+``collector.asynchronous=true`` (envs, relay and heuristic in a worker process, overlapping the
+updates), same settings otherwise; its in-loop "collector_and_rest" is then the learner's wait.
 
 Needs the ``bench`` extra (``pip install -e .[bench]``).
 """
@@ -341,11 +344,17 @@ def main() -> None:
     p.add_argument("--json", default=None, help="also write the figures here")
     p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:<n> (our networks and SB3's)")
     p.add_argument("--compile", action="store_true", help="our loop with compile.update=true, plus eager vs compiled")
+    p.add_argument("--asynchronous", action="store_true", help="also our loop with collector.asynchronous=true")
     a = p.parse_args()
     overrides = [f"device={a.device}", *(["compile.update=true"] if a.compile else [])]
     r_ours = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch, overrides=overrides)
     run = r_ours.pop("run")
     compiled = compiled_update(run) if a.compile else None
+    r_async = None
+    if a.asynchronous:
+        r_async = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch,
+                       overrides=[*overrides, "collector.asynchronous=true"])
+        r_async.pop("run")
     prof = profile(run, a.task)
     ops = update_matmuls(run)  # one recorded update serves both figures
     gflop = update_matmul_gflop(ops)
@@ -365,10 +374,16 @@ def main() -> None:
         "ceiling_steps_per_s": 1e3 / (floor_ms + prof["env_step"]),
     }
     out["ceiling_ratio_vs_sb3"] = out["ceiling_steps_per_s"] / r_sb3["steps_per_s"]
+    if r_async is not None:
+        out.update(ours_async_steps_per_s=r_async["steps_per_s"], async_in_loop_ms_per_step=r_async["in_loop_ms_per_step"],
+                   async_ratio=r_async["steps_per_s"] / r_sb3["steps_per_s"])
     loop_ms = 1e3 / r_ours["steps_per_s"]
     print(f"torchrl_sherpa SHERPA: {r_ours['steps_per_s']:.1f} env-steps/s ({loop_ms:.1f} ms/step)")
     print(f"SB3 SAC+HER:           {r_sb3['steps_per_s']:.1f} env-steps/s")
     print(f"ratio ours/SB3:        {ratio:.2f}x")
+    if r_async is not None:
+        print(f"ours, asynchronous:    {r_async['steps_per_s']:.1f} env-steps/s ({out['async_ratio']:.2f}x SB3, "
+              f"{r_async['steps_per_s'] / r_ours['steps_per_s']:.2f}x our synchronous loop)")
     print("inside our loop (ms per env step at UTD 1):")
     for k, v in r_ours["in_loop_ms_per_step"].items():
         print(f"  {k:20s} {v:7.2f}  ({100 * v / loop_ms:4.1f}%)")

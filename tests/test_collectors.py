@@ -1,7 +1,9 @@
-"""Relays in every TorchRL collector: pickling, spawned workers seeded apart, and compiled."""
+"""Relays in every TorchRL collector (multi-process, asynchronous, Ray): pickling, workers seeded apart, compiled."""
 
 import copy
+import os
 import pickle
+import sys
 
 import pytest
 import torch
@@ -96,3 +98,85 @@ def test_the_relay_compiles_without_graph_breaks(make):
     torch.manual_seed(0)
     compiled = torch.compile(policy.forward, fullgraph=True)(td.clone())["relay_source"]
     assert compiled.shape == eager.shape == (4, 1) and set(compiled.flatten().tolist()) <= {0, 1}
+
+
+class _Bias(torch.nn.Module):
+    """An actor whose every action is its bias: which weights acted can be read off the actions."""
+
+    def __init__(self):
+        super().__init__()
+        self.b = torch.nn.Parameter(torch.zeros(3))
+
+    def forward(self, obs):
+        return torch.zeros(*obs.shape[:-1], 3) + self.b
+
+
+def _async_batches(seed, step=0.0, batches=6):
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_sherpa.training.collection import make_collector
+
+    actor = TensorDictModule(_Bias(), ["observation"], ["action"])
+    policy = RelayPolicy(actor, ConstantPolicy(-1.0), 2, max_episode_steps=STEPS)
+    collector = make_collector(env_fn(), policy, 2 * STEPS, 2 * STEPS * batches, create_env_fn=env_fn, seed=seed)
+    out = []
+    try:
+        for i, batch in enumerate(collector):
+            out.append(batch.clone())
+            with torch.no_grad():  # the learner's update: the worker must follow it
+                actor.module.b.fill_(step * (i + 1))
+    finally:
+        collector.shutdown()
+    return out
+
+
+def test_async_collector_runs_the_relay_in_a_worker_that_follows_the_learners_weights():
+    batches = _async_batches(seed=0, step=0.1)
+    assert len(batches) == 6 and batches[0].shape == (2, STEPS)
+    for i, batch in enumerate(batches):
+        acted = batch["relay_source"].squeeze(-1) == 0
+        # batch i is collected while the learner updates on batch i - 1: with the weights it
+        # had after batch i - 2 (0.1 * (i - 1)), one version for the whole batch
+        expected = torch.full_like(batch["action"][acted][:, 0], 0.1 * max(i - 1, 0))
+        torch.testing.assert_close(batch["action"][acted][:, 0], expected)
+    full = [ep for b in batches for row in episodes(b) for ep in row]
+    assert len(full) == 12  # 6 batches x 2 envs, one whole episode each
+    for ep in full:
+        assert int((ep[1:] != ep[:-1]).sum()) == 1  # two segments: exactly one switch
+    # the draws come from the worker's RNG, seeded by the run: the same for a seed, not across
+    again, other = _async_batches(seed=0), _async_batches(seed=1)
+    assert all(torch.equal(x["relay_source"], y["relay_source"]) for x, y in zip(batches, again))
+    assert not all(torch.equal(x["relay_source"], y["relay_source"]) for x, y in zip(batches, other))
+
+
+def test_ray_collector_workers_draw_independent_reproducible_segments(monkeypatch):
+    ray = pytest.importorskip("ray")  # the test extra installs it (hydra-ray-launcher)
+    from torchrl.collectors.distributed import RayCollector
+
+    from torchrl_sherpa.collectors import SeedingCollector
+
+    def collect(seed):
+        collector = RayCollector([env_fn, env_fn], relay(), collector_class=SeedingCollector, sync=True,
+                                 frames_per_batch=4 * STEPS * 2, total_frames=4 * STEPS * 2 * 2,
+                                 collector_kwargs={"auto_register_policy_transforms": True})
+        collector.set_seed(seed)
+        try:
+            return [b.clone() for b in collector]
+        finally:
+            collector.shutdown()
+
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(sys.path))  # the workers import this module
+    # Ray runs its workers at niceness 15: beside busy test workers they would barely start
+    ray.init(num_cpus=2, include_dashboard=False, _system_config={"worker_niceness": 0})
+    try:
+        first, again, other = collect(0), collect(0), collect(1)
+    finally:
+        ray.shutdown()
+    rows = [row for b in first for row in episodes(b)]
+    assert len(rows) >= 4  # 2 workers x 2 envs
+    _check_switches_and_independence(rows)
+    # reproducible from the seed (a plain remote Collector seeds its envs only: its relays draw
+    # from an RNG each Ray worker seeds at random, so no two runs agree; ray 2.61, torchrl 0.15)
+    for x, y in zip(first, again):
+        assert torch.equal(x["relay_source"], y["relay_source"])
+    assert not all(torch.equal(x["relay_source"], y["relay_source"]) for x, y in zip(first, other))

@@ -347,3 +347,50 @@ def test_tensorboard_logger_writes_event_files(tmp_path):
     train(cfg_with(*TINY, "logger.backend=tensorboard"), tmp_path)
     events = list(tmp_path.rglob("events.out.tfevents.*"))
     assert events and all(e.stat().st_size > 0 for e in events)
+
+
+def test_asynchronous_collection_trains_with_the_same_routing_and_update_count(tmp_path):
+    from torchrl.collectors import AsyncCollector
+
+    from torchrl_sherpa.training import build_run
+
+    # +PR and store=all: the worker's envs carry the phase reward, and its bonus reaches D_H
+    cfg = cfg_with(*TINY, "collector.asynchronous=true", "phase_reward=true", "replay_buffer.store=all")
+    run = build_run(cfg, tmp_path)
+    assert isinstance(run.collector, AsyncCollector)
+    run.trainer.train()
+    assert run.trainer.collected_frames == 200 and run.stepper.updates == 200 - 100 + 10  # as the synchronous run
+    sizes = run.replay.sizes()
+    assert sizes["d_h"] + sizes["d_rl"] == 200 and sizes["d_h"] > 0 and sizes["d_rl"] > 0
+    stored = run.replay.heuristic_buffer[:]
+    assert (stored["relay_source"] == 1).all() and float(stored["next", "phase_reward"].sum()) > 0
+    # a resume restores the learner, then the worker takes its weights at the iteration's start
+    from torchrl_sherpa.training import CheckpointHook, restore_run
+
+    path = CheckpointHook(run, 100, 2).save()
+    again = build_run(cfg_with(*TINY, "collector.asynchronous=true", "phase_reward=true", "replay_buffer.store=all",
+                               "collector.total_frames=300"), tmp_path, start_frames=200)
+    restore_run(again, path)
+    again.trainer.train()
+    assert again.trainer.collected_frames == 300 and again.stepper.updates == run.stepper.updates + 100
+    bad = cfg_with(*TINY, "method=rlingua", "collector.asynchronous=true")  # its schedule lives in the learner
+    with pytest.raises(ValueError, match="collector.asynchronous=true with method=rlingua"):
+        train(bad, tmp_path / "rlingua")
+    assert not (tmp_path / "rlingua").exists()
+
+
+def test_heuristic_check_reads_a_workers_batch():
+    from tensordict import TensorDict
+
+    from mocks import ConstantPolicy
+    from torchrl_sherpa.relay import HeuristicOutputError, RelayPolicy
+    from torchrl_sherpa.training.hooks import HeuristicCheck
+
+    check = HeuristicCheck(RelayPolicy(ConstantPolicy(1.0), ConstantPolicy(-1.0), 2, max_episode_steps=4), remote=True)
+    action = torch.zeros(4, 3)
+    action[0] = float("nan")  # the actor's row: not the heuristic's fault
+    source = torch.tensor([[0], [1], [1], [0]])
+    check(TensorDict({"action": action, "relay_source": source}, [4]))
+    action[2, 1] = float("inf")
+    with pytest.raises(HeuristicOutputError, match="on 1 step"):
+        check(TensorDict({"action": action, "relay_source": source}, [4]))

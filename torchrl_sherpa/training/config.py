@@ -126,6 +126,9 @@ class CollectorConfig:
     #: stored transitions before the first update (the policy acts from the start, so every
     #: frame carries its true relay_source; see SourceSplitReplayBuffer)
     learning_starts: int = _r(1_000, 0)
+    #: true: a worker process steps the envs and the relay while the learner updates
+    #: (:mod:`~torchrl_sherpa.training.collection`); its actor is at most one batch behind
+    asynchronous: bool = False
 
 
 @dataclass

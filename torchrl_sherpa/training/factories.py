@@ -1,4 +1,4 @@
-"""Factories the recipes assemble: agent, loss, optimiser, target updater, collector (loggers: :mod:`~torchrl_sherpa.training.loggers`)."""
+"""Factories the recipes assemble: agent, loss, optimiser, target updater (collector: :mod:`~torchrl_sherpa.training.collection`; loggers: :mod:`~torchrl_sherpa.training.loggers`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ from typing import Sequence
 import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
-from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from tensordict.nn import TensorDictSequential
 from torchrl.modules import (
@@ -23,6 +22,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_sherpa.envs import POLICY_OBS_KEY
 from torchrl_sherpa.normalization import NormalizedQNet, RunningNorm
+from torchrl_sherpa.training.collection import make_collector  # noqa: F401  (its old home)
 from torchrl_sherpa.training.loggers import make_logger  # noqa: F401  (its old home)
 
 __all__ = [
@@ -337,35 +337,3 @@ class NoTargets:
 
     def step(self) -> None:
         """Nothing to update."""
-
-
-def make_collector(
-    env: EnvBase,
-    policy,
-    frames_per_batch: int,
-    total_frames: int,
-    device: str | torch.device = "cpu",
-    init_random_frames: int = 0,
-) -> Collector:
-    """A single-process :class:`~torchrl.collectors.Collector` over ``env``.
-
-    The policy's primer is attached by the collector (``auto_register_policy_transforms=True``)
-    unless the env already carries it.
-    """
-    num_envs = env.batch_size.numel() if env.batch_size else 1
-    if frames_per_batch % num_envs:
-        raise ValueError(
-            f"collector.frames_per_batch={frames_per_batch} is not divisible by env.num_envs={num_envs}: "
-            f"use a multiple of {num_envs}."
-        )
-    return Collector(
-        env,
-        policy,
-        frames_per_batch=frames_per_batch,
-        total_frames=total_frames,
-        device=device,
-        storing_device="cpu",
-        init_random_frames=init_random_frames,
-        auto_register_policy_transforms=True,
-        trust_policy=True,
-    )

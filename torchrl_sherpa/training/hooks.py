@@ -22,6 +22,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from torchrl.trainers import DefaultOptimizationStepper, Trainer
 
+from torchrl_sherpa.relay import HEURISTIC
 from torchrl_sherpa.training.compiling import compiled_loss, update_function
 from torchrl_sherpa.training.config import check_stop_at
 from torchrl_sherpa.training.evaluation import evaluate
@@ -308,12 +309,18 @@ class GracefulStop:
 class HeuristicCheck:
     """``batch_process`` hook: stops the run when the collection policy's heuristic acted with
     a non-finite action during the batch (``policy.check_finite()``: one host sync per batch,
-    none per step). Registered before the replay buffer's hook, so a bad batch is not stored."""
+    none per step). Registered before the replay buffer's hook, so a bad batch is not stored.
+    ``remote=True`` (the policy steps in a collector's worker, whose count this process cannot
+    read) checks the batch's heuristic rows instead."""
 
-    def __init__(self, policy) -> None:
-        self.policy = policy
+    def __init__(self, policy, remote: bool = False) -> None:
+        self.policy, self.remote = policy, remote
 
     def __call__(self, batch: TensorDictBase) -> None:
+        if self.remote:
+            acted = batch.get(self.policy.source_key).reshape(-1) == HEURISTIC
+            action = batch.get(self.policy.action_key).reshape(acted.shape[0], -1)
+            self.policy.nonfinite_steps += (acted & ~torch.isfinite(action).all(-1)).sum()
         self.policy.check_finite()
         return None
 

@@ -44,6 +44,8 @@ RESUME_SAFE_KEYS = (
     "logger.init_timeout", "logger.group", "logger.tags", "logger.job_type",
     # the update's speed options compute the same update (tests/test_compile.py)
     "compile.update", "compile.mode", "compile.cudagraphs", "compile.warmup", "compile.check_every",
+    # where the envs step (a worker or this process), not what is collected or computed
+    "collector.asynchronous",
 )
 
 

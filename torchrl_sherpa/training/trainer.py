@@ -32,7 +32,7 @@ from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.evaluation import evaluate
 from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.normalization import fit_obs_norm
-from torchrl_sherpa.rewards import PhaseReward
+from torchrl_sherpa.training.collection import TrainEnvFactory
 from torchrl_sherpa.training.config import SherpaConfig, resolve_device, validate_config
 from torchrl_sherpa.training.levers import autocast_dtype
 from torchrl_sherpa.training.factories import (
@@ -129,13 +129,12 @@ def build_run(
     max_steps = task_spec(cfg.env.task).max_episode_steps
 
     heuristic = task_heuristic(cfg)
-    # +PR: the condition set C_1..C_K is a set of predicates on the state (no heuristic state)
-    transforms = [PhaseReward(heuristic)] if cfg.phase_reward else []
+    # +PR: the condition set C_1..C_K is a set of predicates on the state (no heuristic state);
     # continue_on_success changes the training episodes only: evaluation plays the task's own
-    env = make_env(
-        cfg.env.task, num_envs=cfg.env.num_envs, seed=seed, device="cpu", parallel=cfg.env.parallel,
-        transforms=transforms, continue_on_success=cfg.env.continue_on_success,
-    )
+    env_fn = TrainEnvFactory(cfg.env.task, heuristic if cfg.phase_reward else None, num_envs=cfg.env.num_envs,
+                             seed=seed, device="cpu", parallel=cfg.env.parallel,
+                             continue_on_success=cfg.env.continue_on_success)
+    env = env_fn()
     eval_env = make_env(cfg.env.task, num_envs=cfg.eval.num_envs, seed=seed + 10_000, device="cpu")
     generator = torch.Generator().manual_seed(seed)
     rb_gen = torch.Generator().manual_seed(seed + 1)
@@ -159,8 +158,10 @@ def build_run(
     target_updater = make_target_updater(parts.base_loss, kind, cfg.optim.hard_update_interval, cfg.optim.tau)
     if start_frames:
         env.set_seed(seed + int(start_frames))
+    remote = bool(cfg.collector.asynchronous)
     collector = make_collector(env, parts.policy, cfg.collector.frames_per_batch,
-                               cfg.collector.total_frames - int(start_frames), device=device)
+                               cfg.collector.total_frames - int(start_frames), device=device,
+                               create_env_fn=env_fn if remote else None, seed=seed + int(start_frames))
     ident = _identity(cfg)
     logger = make_logger(
         cfg.logger.backend, str(run_dir),
@@ -181,7 +182,7 @@ def build_run(
     trainer.collected_frames = int(start_frames)
     if callable(getattr(parts.policy, "check_finite", None)):
         # before the replay's hook: a batch in which the heuristic acted with NaN is not stored
-        trainer.register_op("batch_process", HeuristicCheck(parts.policy))
+        trainer.register_op("batch_process", HeuristicCheck(parts.policy, remote=remote))
     if callable(getattr(parts.policy, "prob", None)):
         # a decaying injection schedule advances with the frames collected (saved with the policy)
         trainer.register_op("batch_process", ScheduleStep(parts.policy))
