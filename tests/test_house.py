@@ -256,6 +256,7 @@ def test_wandb_runs_are_grouped_tagged_and_named_per_label_heuristic_and_seed(tm
     "torchrl_sherpa.evaluation", "torchrl_sherpa.metrics", "torchrl_sherpa.checkpoint",
     "torchrl_sherpa.heuristics.cards", "torchrl_sherpa.heuristics.generation",
     "torchrl_sherpa.training.collection", "torchrl_sherpa.collectors", "torchrl_sherpa.imitation.losses",
+    "torchrl_sherpa.demos", "torchrl_sherpa.demos.data", "torchrl_sherpa.demos.replay",
 ])
 def test_docstring_examples_of_the_new_modules(module):
     import doctest
