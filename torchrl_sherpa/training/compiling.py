@@ -33,7 +33,7 @@ import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 
-__all__ = ["COMPILE_MODES", "CompileConfig", "check_compile", "compiled_loss", "update_function"]
+__all__ = ["COMPILE_MODES", "CompileConfig", "check_compile", "compiled_loss", "update_function", "with_autocast"]
 
 #: a declared range, as ``config._r`` writes it: checked with every other field's
 _AT_LEAST_1 = {"range": (1, None, False)}
@@ -74,12 +74,23 @@ def compiled_loss(loss_module: torch.nn.Module, mode: str | None = None) -> Call
     return torch.compile(loss_module.forward, mode=None if mode == "default" else mode)
 
 
+def with_autocast(loss_fn: Callable[[TensorDictBase], TensorDictBase], dtype: torch.dtype | None,
+                  device_type: str = "cpu") -> Callable[[TensorDictBase], TensorDictBase]:
+    """``loss_fn`` computed under :func:`torch.autocast` (``optim.autocast``), or itself if ``dtype`` is None."""
+    if dtype is None:
+        return loss_fn
+
+    def autocast_loss(batch: TensorDictBase) -> TensorDictBase:
+        with torch.autocast(device_type, dtype=dtype):
+            return loss_fn(batch)
+
+    return autocast_loss
+
+
 def update_function(
     loss_fn: Callable[[TensorDictBase], TensorDictBase],
     optimizer: torch.optim.Optimizer,
     terms: Callable[[TensorDictBase], list[str]],
-    autocast: torch.dtype | None = None,
-    device_type: str = "cpu",
     cudagraphs: bool = False,
     warmup: int = 3,
 ) -> Callable[[TensorDictBase], TensorDictBase]:
@@ -89,11 +100,7 @@ def update_function(
     in :class:`tensordict.nn.CudaGraphModule` (one CUDA graph after ``warmup`` eager calls)."""
 
     def update(batch: TensorDictBase) -> TensorDictBase:
-        if autocast is None:
-            losses = loss_fn(batch)
-        else:
-            with torch.autocast(device_type, dtype=autocast):
-                losses = loss_fn(batch)
+        losses = loss_fn(batch)
         total = sum(losses.get(k).float() for k in terms(losses))
         total.backward()
         optimizer.step()

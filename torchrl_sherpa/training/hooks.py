@@ -23,7 +23,7 @@ from torchrl.envs.utils import ExplorationType
 from torchrl.trainers import DefaultOptimizationStepper, Trainer
 
 from torchrl_sherpa.relay import HEURISTIC
-from torchrl_sherpa.training.compiling import compiled_loss, update_function
+from torchrl_sherpa.training.compiling import compiled_loss, update_function, with_autocast
 from torchrl_sherpa.training.config import check_stop_at
 from torchrl_sherpa.training.evaluation import evaluate
 
@@ -100,15 +100,17 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         return [k for k in losses.keys() if k.startswith("loss") and self.updates % self.delayed_terms.get(k, 1) == 0]
 
     def loss_function(self, trainer: Trainer) -> Callable[[TensorDictBase], TensorDictBase]:
-        """The loss forward this stepper calls: the Trainer's, or its compiled twin (``compile.update``)."""
+        """The loss forward this stepper calls: the Trainer's, or its compiled twin (``compile.update``),
+        under autocast when ``optim.autocast`` asks for it."""
         if self._loss_fn is None:
-            self._loss_fn = compiled_loss(trainer.loss_module, self.compile_mode) if self.compile_update else trainer.compute_loss
+            fn = compiled_loss(trainer.loss_module, self.compile_mode) if self.compile_update else trainer.compute_loss
+            self._loss_fn = with_autocast(fn, self.autocast, self.device_type)
         return self._loss_fn
 
     def _step_then_check(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
         if self._update is None:
-            self._update = update_function(self.loss_function(trainer), trainer.optimizer, self._terms, self.autocast,
-                                           self.device_type, self.cudagraphs, self.warmup)
+            self._update = update_function(self.loss_function(trainer), trainer.optimizer, self._terms,
+                                           self.cudagraphs, self.warmup)
         out = self._update(sub_batch)
         total = out.pop("_total")
         bad = ~torch.isfinite(total)
@@ -133,12 +135,7 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
             sub_batch = sub_batch.to(self.device, non_blocking=True)
         if self.cudagraphs or self.check_every > 1:
             return self._step_then_check(trainer, sub_batch)
-        loss_fn = self.loss_function(trainer)
-        if self.autocast is None:
-            losses = loss_fn(sub_batch)
-        else:
-            with torch.autocast(self.device_type, dtype=self.autocast):
-                losses = loss_fn(sub_batch)
+        losses = self.loss_function(trainer)(sub_batch)
         terms = {k: losses.get(k) for k in self._terms(losses)}
         total = sum(v.float() for v in terms.values())
         finite = bool(torch.isfinite(total))
