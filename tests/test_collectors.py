@@ -166,6 +166,8 @@ def test_ray_collector_workers_draw_independent_reproducible_segments(monkeypatc
             collector.shutdown()
 
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(sys.path))  # the workers import this module
+    if ray.is_initialized():
+        ray.shutdown()
     # Ray runs its workers at niceness 15: beside busy test workers they would barely start
     ray.init(num_cpus=2, include_dashboard=False, _system_config={"worker_niceness": 0})
     try:
