@@ -166,6 +166,12 @@ def test_bad_il_config_is_refused_naming_the_field(tmp_path, field, value, match
         train(cfg, tmp_path)
 
 
+def test_gail_refuses_a_penalty_centre_its_torchrl_loss_does_not_have(tmp_path):
+    cfg = make_config(["method=gail", "env.task=FetchReach-v4", "il.gp_target=0", "logger.backend=none"])
+    with pytest.raises(ValueError, match="il.gp_target=0.0: .*method=gail allows only 1"):
+        train(cfg, tmp_path)
+
+
 TINY = ["env.task=FetchReach-v4", "collector.total_frames=300", "collector.learning_starts=100",
         "eval.every_frames=300", "eval.episodes=2", "eval.num_envs=2", "replay_buffer.batch_size=32",
         "network.hidden=[16]", "il.hidden=[16]", "network.obs_norm_episodes=1", "logger.backend=csv",

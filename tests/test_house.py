@@ -249,18 +249,23 @@ def test_wandb_runs_are_grouped_tagged_and_named_per_label_heuristic_and_seed(tm
     assert len(names) == 4
 
 
-@pytest.mark.parametrize("module", [
-    "torchrl_sherpa.training.config", "torchrl_sherpa.training.labels", "torchrl_sherpa.training.methods",
-    "torchrl_sherpa.training.hooks", "torchrl_sherpa.training.observers", "torchrl_sherpa.training.rundir",
-    "torchrl_sherpa.training.summary", "torchrl_sherpa.training.resume", "torchrl_sherpa.training.loggers",
-    "torchrl_sherpa.evaluation", "torchrl_sherpa.metrics", "torchrl_sherpa.checkpoint",
-    "torchrl_sherpa.heuristics.cards", "torchrl_sherpa.heuristics.generation",
-    "torchrl_sherpa.training.collection", "torchrl_sherpa.collectors", "torchrl_sherpa.imitation.losses",
-    "torchrl_sherpa.demos", "torchrl_sherpa.demos.data", "torchrl_sherpa.demos.replay",
-])
-def test_docstring_examples_of_the_new_modules(module):
+def _package_modules() -> list[str]:
+    import pkgutil
+
+    import torchrl_sherpa
+
+    return sorted(m.name for m in pkgutil.walk_packages(torchrl_sherpa.__path__, "torchrl_sherpa."))
+
+
+@pytest.mark.parametrize("module", _package_modules())
+def test_docstring_examples_of_every_module(module):
+    """Every ``>>>`` example in the package runs and prints what it shows (no module is left out)."""
     import doctest
     import importlib
 
-    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.NORMALIZE_WHITESPACE | doctest.ELLIPSIS)
-    assert result.attempted > 0 and result.failed == 0, result
+    mod = importlib.import_module(module)
+    result = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE | doctest.ELLIPSIS)
+    assert result.failed == 0, result
+    shown = [ln for ln in Path(mod.__file__).read_text().splitlines() if ">>>" in ln and "+SKIP" not in ln]
+    if shown:
+        assert result.attempted > 0, f"{module} shows examples that doctest does not find"

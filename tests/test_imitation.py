@@ -146,6 +146,40 @@ def test_airl_f_ranks_expert_rows_above_policy_rows():
     assert float(out["d_expert"]) > float(out["d_policy"]) + 0.1  # D = σ(f - log π): the same ranking
 
 
+def _airl_grad_norm(gp_target: float) -> tuple[float, float]:
+    """AIRL's discriminator trained alone at ``gp_target``: (mean |∇f| on the batch's rows, f's expert-policy gap)."""
+    torch.manual_seed(0)
+    pi = actor()
+    sac = SACLoss(pi, qvalue(), num_qvalue_nets=2, delay_qvalue=True)
+    sac.make_value_estimator(gamma=0.9)
+    loss = AdversarialIRLLoss(sac, pi, kind="airl", g=StateActionNet(OBS, 1, (32,)), h=StateNet(OBS, (32,)),
+                              gamma=0.9, gp_target=gp_target)
+    train(loss, 150, keys={"loss_discriminator"})
+    td = batch()
+    s, a, s2 = (td.get("observation_goal").requires_grad_(True), td.get("action").requires_grad_(True),
+                td.get(("next", "observation_goal")).requires_grad_(True))
+    f = loss.g.head(s, a) + 0.9 * loss.h.head(s2) - loss.h.head(s)
+    grads = torch.autograd.grad(f.sum(), [s, a, s2])
+    m = expert_mask(td)
+    gap = float((f[m].mean() - f[~m].mean()).detach())
+    return float(torch.cat(grads, -1).norm(dim=-1).mean()), gap
+
+
+def test_airl_zero_centred_penalty_keeps_f_flatter_and_still_ranks_the_expert_first():
+    one, gap_one = _airl_grad_norm(1.0)
+    zero, gap_zero = _airl_grad_norm(0.0)
+    assert zero < 0.5 * one  # the one-centred penalty holds |∇f| near 1; the zero-centred one pulls it down
+    assert gap_zero > 0 and gap_one > 0.5
+    with pytest.raises(ValueError, match="gp_target=0.0: .* one-centred"):
+        _gail_at(0.0)
+
+
+def _gail_at(gp_target: float):
+    pi, disc = actor(), StateActionNet(OBS, 1, (8,))
+    module = TensorDictModule(_Sig(disc.head), in_keys=["disc_observation", "action"], out_keys=["d_logits"])
+    return AdversarialIRLLoss(SACLoss(pi, qvalue()), pi, kind="gail", discriminator=module, gp_target=gp_target)
+
+
 def test_iq_learn_q_ranks_the_expert_action_first_and_the_actor_follows():
     pi = actor()
     loss = IQLearnLoss(actor_network=pi, qvalue_network=qvalue(), alpha_init=0.01, fixed_alpha=True, chi2_alpha=0.5)

@@ -82,7 +82,7 @@ class SourceSplitReplayBuffer:
         >>> rb = SourceSplitReplayBuffer(*make_source_buffers(100), batch_size=4)
         >>> batch = TensorDict({"obs": torch.arange(6.).unsqueeze(-1),
         ...                     "relay_source": torch.tensor([[0], [1], [0], [1], [1], [0]])}, [6])
-        >>> rb.extend(batch)
+        >>> _ = rb.extend(batch)
         >>> len(rb.heuristic_buffer), len(rb.actor_buffer)
         (3, 3)
         >>> rb.sample()["relay_source"].flatten().tolist()

@@ -18,9 +18,9 @@ this module only turns a grid into the multirun's command line:
 
 Examples:
     >>> parse_method_label("sherpa+pr-seg5")
-    {'method': 'sherpa', 'phase_reward': True, 'num_segments': 5}
+    {'method': 'sherpa', 'phase_reward': True, 'num_segments': 5, 'preset': None}
     >>> parse_method_label("heuristic")
-    {'method': 'heuristic', 'phase_reward': False, 'num_segments': 2}
+    {'method': 'heuristic', 'phase_reward': False, 'num_segments': 2, 'preset': None}
 """
 
 from __future__ import annotations

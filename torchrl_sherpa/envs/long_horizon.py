@@ -268,8 +268,8 @@ class FetchStackEnv(_LongHorizonFetchEnv):
     Examples:
         >>> env = FetchStackEnv()
         >>> obs, _ = env.reset(seed=0)
-        >>> env.compute_reward(obs["desired_goal"][None], obs["desired_goal"][None], {})
-        array([0.], dtype=float32)
+        >>> env.compute_reward(obs["desired_goal"][None], obs["desired_goal"][None], {}).tolist() == [0.0]
+        True
     """
 
     objects = ("object0", "object1")

@@ -25,6 +25,7 @@ def expert_mask(td: TensorDictBase, source_key=SOURCE_KEY) -> torch.Tensor:
     """``[B]`` bool: the demonstration rows (``relay_source == HEURISTIC``).
 
     Examples:
+        >>> from tensordict import TensorDict
         >>> expert_mask(TensorDict({"relay_source": torch.tensor([[1], [0]])}, [2])).tolist()
         [True, False]
     """
@@ -64,9 +65,9 @@ class StateActionNet(nn.Module):
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.head(self.norm(obs), action)
 
-    def penalty(self, a: Sequence[torch.Tensor], b: Sequence[torch.Tensor]) -> torch.Tensor:
+    def penalty(self, a: Sequence[torch.Tensor], b: Sequence[torch.Tensor], target: float = 1.0) -> torch.Tensor:
         """:func:`gradient_penalty` of ``head`` between the ``(obs, action)`` pairs ``a`` and ``b``."""
-        return gradient_penalty(self.head, [self.norm(a[0]), a[1]], [self.norm(b[0]), b[1]])
+        return gradient_penalty(self.head, [self.norm(a[0]), a[1]], [self.norm(b[0]), b[1]], target)
 
 
 class StateNet(nn.Module):
@@ -85,9 +86,9 @@ class StateNet(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head(self.norm(obs))
 
-    def penalty(self, a: Sequence[torch.Tensor], b: Sequence[torch.Tensor]) -> torch.Tensor:
+    def penalty(self, a: Sequence[torch.Tensor], b: Sequence[torch.Tensor], target: float = 1.0) -> torch.Tensor:
         """:func:`gradient_penalty` of ``head`` between the observations ``a[0]`` and ``b[0]``."""
-        return gradient_penalty(self.head, [self.norm(a[0])], [self.norm(b[0])])
+        return gradient_penalty(self.head, [self.norm(a[0])], [self.norm(b[0])], target)
 
 
 def gradient_penalty(fn, inputs_a: Sequence[torch.Tensor], inputs_b: Sequence[torch.Tensor],
@@ -102,19 +103,23 @@ def gradient_penalty(fn, inputs_a: Sequence[torch.Tensor], inputs_b: Sequence[to
         >>> lin = nn.Linear(2, 1, bias=False); _ = lin.weight.data.copy_(torch.tensor([[3.0, 4.0]]))
         >>> round(gradient_penalty(lambda x: lin(x), [torch.zeros(4, 2)], [torch.ones(4, 2)]).item(), 3)
         16.0
+        >>> round(gradient_penalty(lambda x: lin(x), [torch.zeros(4, 2)], [torch.ones(4, 2)], target=0).item(), 3)
+        25.0
     """
     n = inputs_a[0].shape[0]
     eps = torch.rand(n, 1, device=inputs_a[0].device)
     mixed = [(eps * a + (1 - eps) * b).detach().requires_grad_(True) for a, b in zip(inputs_a, inputs_b)]
     out = fn(*mixed)
     grads = torch.autograd.grad(out.sum(), mixed, create_graph=True)
-    norm = torch.cat([g.reshape(n, -1) for g in grads], -1).norm(dim=-1)
-    return (norm - target).pow(2).mean()
+    flat = torch.cat([g.reshape(n, -1) for g in grads], -1)
+    if target == 0:  # ||∇||², without the norm's square root (whose gradient at 0 is undefined)
+        return flat.pow(2).sum(-1).mean()
+    return (flat.norm(dim=-1) - target).pow(2).mean()
 
 
-def _penalty(net: nn.Module, a: Sequence[torch.Tensor], b: Sequence[torch.Tensor]) -> torch.Tensor:
+def _penalty(net: nn.Module, a: Sequence[torch.Tensor], b: Sequence[torch.Tensor], target: float = 1.0) -> torch.Tensor:
     """The net's own penalty (in its normalised space) where it has one, else on its raw inputs."""
-    return net.penalty(a, b) if hasattr(net, "penalty") else gradient_penalty(net, a, b)
+    return net.penalty(a, b, target) if hasattr(net, "penalty") else gradient_penalty(net, a, b, target)
 
 
 def _log_prob(actor, td: TensorDictBase, action: torch.Tensor) -> torch.Tensor:

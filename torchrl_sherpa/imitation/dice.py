@@ -24,14 +24,15 @@ class ValueDICELoss(LossModule):
     ``J = log[(1-α) E_E e^{Δ} + α E_P e^{Δ}] - (1-α)(1-γ) E_{s0~E}[ν(s0, π(s0))] - α E_P[Δ]``,
     ``Δ = ν(s, a) - γ(1 - d) ν(s', π(s'))``.
 
-    ν minimises ``J`` (``loss_nu``, plus ``gp_lambda`` times a one-centred gradient penalty on
-    expert/replay interpolates); the actor maximises it (``loss_actor = -J`` with ν's
+    ν minimises ``J`` (``loss_nu``, plus ``gp_lambda`` times a gradient penalty centred at
+    ``gp_target``, 1: one-centred, on expert/replay interpolates); the actor maximises it (``loss_actor = -J`` with ν's
     parameters frozen). As in the authors' code, every expert state serves as an initial
     state ``s0``. Actions are reparameterised samples of the actor.
 
     Examples:
         >>> from torchrl_sherpa.envs import make_env
         >>> from torchrl_sherpa.training.factories import make_sac_actor
+        >>> from torchrl_sherpa.imitation import StateActionNet, StateNet
         >>> env = make_env("FetchReach-v4")
         >>> loss = ValueDICELoss(make_sac_actor(env, (32,)), StateActionNet(13, 4, (16,)))
         >>> td = env.rollout(8); td["relay_source"] = torch.tensor([1, 0] * 4).unsqueeze(-1)
@@ -44,13 +45,14 @@ class ValueDICELoss(LossModule):
     target_actor_network_params: TensorDictParams
 
     def __init__(self, actor_network, nu: nn.Module, gamma: float = 0.95, alpha: float = 0.1,
-                 gp_lambda: float = 10.0, obs_key="observation_goal", source_key=SOURCE_KEY) -> None:
+                 gp_lambda: float = 10.0, obs_key="observation_goal", source_key=SOURCE_KEY,
+                 gp_target: float = 1.0) -> None:
         super().__init__()
         if not 0.0 <= alpha < 1.0:
             raise ValueError(f"alpha={alpha!r}: the replay mixing weight must be in [0, 1).")
         self.convert_to_functional(actor_network, "actor_network", create_target_params=False)
         self.nu = nu
-        self.gamma, self.alpha, self.gp_lambda = float(gamma), float(alpha), float(gp_lambda)
+        self.gamma, self.alpha, self.gp_lambda, self.gp_target = float(gamma), float(alpha), float(gp_lambda), float(gp_target)
         self.obs_key, self.source_key = obs_key, source_key
 
     @property
@@ -97,7 +99,8 @@ class ValueDICELoss(LossModule):
         if self.gp_lambda and p.shape[0]:
             k = min(e.shape[0], p.shape[0])
             loss_nu = loss_nu + self.gp_lambda * _penalty(
-                self.nu, [e.get(self.obs_key)[:k], e.get("action")[:k]], [p.get(self.obs_key)[:k], p.get("action")[:k]])
+                self.nu, [e.get(self.obs_key)[:k], e.get("action")[:k]], [p.get(self.obs_key)[:k], p.get("action")[:k]],
+                self.gp_target)
         return TensorDict({"loss_nu": loss_nu, "loss_actor": -j_pi, "valuedice_j": j_nu.detach()}, [])
 
 
@@ -106,7 +109,7 @@ class DemoDICELoss(LossModule):
     suboptimal data) in each batch.
 
     * discriminator ``c(s, a)`` (logit) by BCE, expert 1 vs union 0, plus ``gp_lambda`` times a
-      one-centred gradient penalty; ``R(s, a) = c`` (the log density ratio ``log d_E/d_U``);
+      gradient penalty centred at ``gp_target`` (1: one-centred; ν has the same penalty); ``R(s, a) = c`` (the log density ratio ``log d_E/d_U``);
     * ``ν(s)``: ``(1-γ) E_U[ν(s_0)] + (1+α) log E_U[e^{A/(1+α)}]``, ``A = R + γ(1-d) ν(s') - ν(s)``
       (``s_0``: the union rows with ``step == 0``; all union rows when the batch has none);
     * actor: ``-E_U[w log π(a|s)]`` with ``w = softmax(A/(1+α)) · |U|`` (detached, mean 1).
@@ -114,6 +117,7 @@ class DemoDICELoss(LossModule):
     Examples:
         >>> from torchrl_sherpa.envs import make_env
         >>> from torchrl_sherpa.training.factories import make_sac_actor
+        >>> from torchrl_sherpa.imitation import StateActionNet, StateNet
         >>> env = make_env("FetchReach-v4")
         >>> loss = DemoDICELoss(make_sac_actor(env, (32,)), StateActionNet(13, 4, (16,)), StateNet(13, (16,)))
         >>> td = env.rollout(8); td["relay_source"] = torch.tensor([1, 0] * 4).unsqueeze(-1)
@@ -127,13 +131,13 @@ class DemoDICELoss(LossModule):
 
     def __init__(self, actor_network, discriminator: nn.Module, nu: nn.Module, gamma: float = 0.95,
                  alpha: float = 0.05, gp_lambda: float = 10.0, obs_key="observation_goal",
-                 source_key=SOURCE_KEY) -> None:
+                 source_key=SOURCE_KEY, gp_target: float = 1.0) -> None:
         super().__init__()
         if not alpha >= 0:
             raise ValueError(f"alpha={alpha!r}: DemoDICE's KL weight must be >= 0 (the authors: 0.05).")
         self.convert_to_functional(actor_network, "actor_network", create_target_params=False)
         self.disc, self.nu = discriminator, nu
-        self.gamma, self.alpha, self.gp_lambda = float(gamma), float(alpha), float(gp_lambda)
+        self.gamma, self.alpha, self.gp_lambda, self.gp_target = float(gamma), float(alpha), float(gp_lambda), float(gp_target)
         self.obs_key, self.source_key = obs_key, source_key
 
     @property
@@ -155,7 +159,7 @@ class DemoDICELoss(LossModule):
         loss_d = F.binary_cross_entropy_with_logits(logits, labels)
         if self.gp_lambda:
             k = min(se.shape[0], su.shape[0])
-            loss_d = loss_d + self.gp_lambda * _penalty(self.disc, [se[:k], ae[:k]], [su[:k], au[:k]])
+            loss_d = loss_d + self.gp_lambda * _penalty(self.disc, [se[:k], ae[:k]], [su[:k], au[:k]], self.gp_target)
         reward = logits[se.shape[0]:].detach().squeeze(-1)
         nt = (~u.get(("next", "terminated"), torch.zeros_like(u.get(("next", "done"))))).float().squeeze(-1)
         nu_s, nu_s2 = self.nu(su).squeeze(-1), self.nu(u.get(("next", self.obs_key))).squeeze(-1)
@@ -167,7 +171,7 @@ class DemoDICELoss(LossModule):
         loss_nu = (1 - self.gamma) * init + scale * (torch.logsumexp(adv / scale, 0) - math.log(adv.numel()))
         if self.gp_lambda:
             k = min(se.shape[0], su.shape[0])
-            loss_nu = loss_nu + self.gp_lambda * _penalty(self.nu, [su[:k]], [se[:k]])
+            loss_nu = loss_nu + self.gp_lambda * _penalty(self.nu, [su[:k]], [se[:k]], self.gp_target)
         w = torch.softmax(adv.detach() / scale, 0) * adv.numel()
         with self.actor_network_params.to_module(self.actor_network):
             lp = _log_prob(self.actor_network, u, au)

@@ -56,7 +56,8 @@ class AdversarialIRLLoss(_Delegating):
     * ``kind="airl"``: ``g`` (a :class:`StateActionNet`) and ``h`` (a :class:`StateNet`) make
       ``f(s, a, s') = g(s, a) + γ(1 - d) h(s') - h(s)``; the discriminator's logit is
       ``f - log π(a|s)`` (the current actor's, detached); its loss is BCE (expert 1, policy 0)
-      plus ``gp_lambda`` times a one-centred gradient penalty; SAC's reward is ``f`` (the
+      plus ``gp_lambda`` times a gradient penalty on ``f`` centred at ``gp_target`` (1:
+      one-centred, WGAN-GP; 0: zero-centred, which keeps ``f`` flat); SAC's reward is ``f`` (the
       ``-log π`` part of the logit is SAC's own entropy term).
 
     The SAC terms see the whole batch, demonstration and online rows alike, each rewarded by
@@ -90,15 +91,19 @@ class AdversarialIRLLoss(_Delegating):
         gp_lambda: float = 10.0,
         obs_key="observation_goal",
         source_key=SOURCE_KEY,
+        gp_target: float = 1.0,
     ) -> None:
         super().__init__()
         if kind not in ("gail", "airl"):
             raise ValueError(f"kind={kind!r}: use gail or airl.")
         if gp_lambda < 0:
             raise ValueError(f"gp_lambda={gp_lambda!r}: use 0 (off) or more.")
+        if gp_target < 0 or (kind == "gail" and gp_target != 1):
+            raise ValueError(f"gp_target={gp_target!r}: use a value >= 0 for airl; gail's penalty is TorchRL's "
+                             "GAILLoss's, one-centred (1).")
         self.rl = rl_loss
         self.__dict__["_actor"] = actor  # a submodule of rl already
-        self.kind, self.gamma, self.gp_lambda = kind, float(gamma), float(gp_lambda)
+        self.kind, self.gamma, self.gp_lambda, self.gp_target = kind, float(gamma), float(gp_lambda), float(gp_target)
         self.obs_key, self.source_key = obs_key, source_key
         if kind == "gail":
             if discriminator is None:
@@ -158,7 +163,7 @@ class AdversarialIRLLoss(_Delegating):
 
                     def inputs(td):
                         return [self.g.norm(td.get(self.obs_key)), td.get("action"), self.g.norm(td.get(("next", self.obs_key)))]
-                    loss_d = loss_d + self.gp_lambda * gradient_penalty(fn, inputs(ek), inputs(pk))
+                    loss_d = loss_d + self.gp_lambda * gradient_penalty(fn, inputs(ek), inputs(pk), self.gp_target)
                 out["loss_discriminator"] = loss_d
                 out["d_expert"] = torch.sigmoid(logits[:k]).mean().detach()
                 out["d_policy"] = torch.sigmoid(logits[k:]).mean().detach()

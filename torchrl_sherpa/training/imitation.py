@@ -68,7 +68,9 @@ class ILConfig:
     lr: Optional[float] = None
     #: the actor's (null: the method's own: 1e-4 for ValueDICE, else optim.lr); lower: two timescales
     actor_lr: Optional[float] = None
-    gp_lambda: float = 10.0  #: weight of the one-centred (WGAN-GP) gradient penalty of every discriminator and ν
+    gp_lambda: float = 10.0  #: weight of the gradient penalty of every discriminator and ν
+    #: its centre: 1 one-centred (WGAN-GP, the authors'), 0 zero-centred (R1-like: flat f); gail: only 1
+    gp_target: float = 1.0
     chi2_alpha: float = 0.5  #: IQ-Learn's χ² regulariser: 1/(4 α) E[(Q - γV')²]
     iq_temperature: float = 0.01  #: IQ-Learn's fixed entropy temperature (the authors': 0.01)
     valuedice_alpha: float = 0.1  #: ValueDICE's replay mixing weight
@@ -208,11 +210,14 @@ def make_il_loss(cfg: DictConfig, env, actor, qvalue, ctx: BuildContext | None =
     if name in ("gail", "airl"):
         rl = make_sac_loss(actor, qvalue, gamma=gamma, alpha_init=cfg.optim.alpha_init)
         kw = {"discriminator": module, "disc_norm": nets[0].norm} if name == "gail" else {"g": nets[0], "h": nets[1]}
-        return rl, AdversarialIRLLoss(rl, actor, kind=name, gamma=gamma, gp_lambda=il.gp_lambda, **kw)
+        return rl, AdversarialIRLLoss(rl, actor, kind=name, gamma=gamma, gp_lambda=il.gp_lambda,
+                                   gp_target=il.gp_target, **kw)
     if name == "valuedice":
-        loss = ValueDICELoss(actor, nets[0], gamma=gamma, alpha=il.valuedice_alpha, gp_lambda=il.gp_lambda)
+        loss = ValueDICELoss(actor, nets[0], gamma=gamma, alpha=il.valuedice_alpha, gp_lambda=il.gp_lambda,
+                             gp_target=il.gp_target)
     else:
-        loss = DemoDICELoss(actor, nets[0], nets[1], gamma=gamma, alpha=il.demodice_alpha, gp_lambda=il.gp_lambda)
+        loss = DemoDICELoss(actor, nets[0], nets[1], gamma=gamma, alpha=il.demodice_alpha, gp_lambda=il.gp_lambda,
+                            gp_target=il.gp_target)
     return loss, loss
 
 
@@ -261,6 +266,9 @@ def _check_il(cfg: DictConfig) -> None:
         raise ValueError(f"il.gp_lambda={cfg.il.gp_lambda}, il.valuedice_alpha={cfg.il.valuedice_alpha}, "
                          f"il.demodice_alpha={cfg.il.demodice_alpha}: use gp_lambda >= 0, valuedice_alpha in [0, 1) "
                          "and demodice_alpha >= 0.")
+    if float(cfg.il.gp_target) < 0 or (cfg.method == "gail" and float(cfg.il.gp_target) != 1):
+        raise ValueError(f"il.gp_target={cfg.il.gp_target!r}: use 1 (one-centred) or 0 (zero-centred); method=gail "
+                         "allows only 1 (TorchRL's GAILLoss penalty is one-centred).")
 
 
 _TARGETS = {"bc": "none", "gail": "soft", "airl": "soft", "iq_learn": "soft", "valuedice": "none", "demodice": "none"}
