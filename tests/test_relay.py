@@ -4,12 +4,14 @@ import functools
 
 import pytest
 import torch
-from mocks import BadHeuristic, ConstantPolicy, make_mock_env
+from mocks import BadHeuristic, ConstantPolicy, _Const, make_mock_env
 from scipy import stats
 from tensordict import TensorDict
 from torchrl.collectors import Collector
+from torchrl.data import Bounded, Composite
 from torchrl.envs import ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import SafeModule
 
 from torchrl_sherpa import ACTOR, HEURISTIC, RelayPolicy, StepwiseInjectionPolicy
 from torchrl_sherpa.relay import HeuristicOutputError, draw_switch_points
@@ -223,3 +225,75 @@ def test_stepwise_injection_rate_and_schedule():
     assert sched.current_prob() == 0.0
     with pytest.raises(ValueError):
         StepwiseInjectionPolicy(ConstantPolicy(0), ConstantPolicy(0), prob=1.5)
+
+
+def _specced(value: float) -> SafeModule:
+    """A constant policy that declares its output spec (as the package's actors do)."""
+    return SafeModule(_Const(value, 3), in_keys=["observation"], out_keys=["action"],
+                      spec=Composite(action=Bounded(-1.0, 1.0, shape=(3,))))
+
+
+def _counting(policy):
+    calls = []
+    forward = policy.forward
+
+    def spy(td):
+        calls.append(td.batch_size)
+        return forward(td)
+
+    policy.forward = spy
+    return calls
+
+
+@pytest.mark.parametrize("kind", ["relay", "stepwise"])
+def test_declared_spec_spares_the_collector_its_dry_call(kind):
+    if kind == "relay":
+        pol = RelayPolicy(_specced(-0.5), _specced(0.5), num_segments=2, max_episode_steps=L,
+                          generator=torch.Generator().manual_seed(0))
+        assert set(pol.spec.keys(True, True)) == set(pol.out_keys) == {"action", "relay_source", "relay_switches", "relay_first"}
+    else:
+        pol = StepwiseInjectionPolicy(_specced(-0.5), _specced(0.5), prob=0.5)
+        assert set(pol.spec.keys(True, True)) == set(pol.out_keys) == {"action", "relay_source"}
+    assert all(s is not None for s in pol.spec.values(True, True))
+    calls = _counting(pol)
+    col = Collector(make_mock_env((2,), max_steps=L), pol, frames_per_batch=2 * L, total_frames=2 * L,
+                    auto_register_policy_transforms=True)
+    assert calls == []  # no call at construction: the buffers come from the spec
+    (batch,) = list(col)
+    col.shutdown()
+    assert len(calls) == L  # one call per step
+    spec = pol.spec.expand(*batch.shape)
+    for key in pol.out_keys:
+        assert spec[key].is_in(batch[key]), key
+    assert set(batch["relay_source"].unique().tolist()) == {ACTOR, HEURISTIC}
+
+
+def test_an_actor_without_a_full_spec_leaves_its_entries_unknown_and_the_collector_calls_once():
+    relay = make_relay(2, seed=0)  # ConstantPolicy: a plain TensorDictModule, no spec
+    assert relay.spec["action"] is None and relay.spec["relay_source"] is not None
+    calls = _counting(relay)
+    col = Collector(make_mock_env((2,), max_steps=L), relay, frames_per_batch=2 * L, total_frames=2 * L,
+                    auto_register_policy_transforms=True)
+    assert len(calls) == 1  # TorchRL's fallback: one call to find the outputs
+    (batch,) = list(col)
+    col.shutdown()
+    check_consistency(batch)
+
+
+def test_the_package_actor_and_heuristics_declare_complete_specs():
+    from torchrl_sherpa.envs import make_env
+    from torchrl_sherpa.heuristics import make_heuristic
+    from torchrl_sherpa.training.factories import make_sac_actor
+
+    env = make_env("FetchPush-v4", num_envs=4, seed=0)
+    h = make_heuristic("FetchPush-v4")
+    relay = RelayPolicy(make_sac_actor(env, (16,)), h, max_episode_steps=50)
+    assert set(relay.spec.keys(True, True)) == set(relay.out_keys)
+    assert all(s is not None for s in relay.spec.values(True, True))
+    env.append_transform(relay.make_tensordict_primer())
+    td = env.rollout(20, relay, break_when_any_done=False)
+    spec = relay.spec.expand(*td.shape)
+    for key in relay.out_keys:
+        assert spec[key].is_in(td[key]), key
+    # the heuristic's phase index covers [-1, K-1]
+    assert h.spec["heuristic_phase"].space.high.item() == h.num_conditions - 1

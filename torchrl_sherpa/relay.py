@@ -16,6 +16,14 @@ process's global RNG, which TorchRL's multi-process collectors seed per worker
 unpickled in *another* process (a collector worker) a relay drops its generator and draws from
 that worker's seeded global RNG, so workers draw independent, reproducible segments instead of
 replaying one schedule. The per-step draw compiles with ``torch.compile(fullgraph=True)``.
+
+**Output spec.** Both declare ``spec``, a :class:`~torchrl.data.Composite` of every out key:
+``"relay_source"`` (``Categorical(2)``), the relay's per-env state, and the actor's and the
+heuristic's own specs. When all of them are known (the actors of
+:mod:`torchrl_sherpa.training.factories` and the built-in heuristics declare theirs) a TorchRL
+collector preallocates its buffers from the spec and does not call the policy once at
+construction to find its outputs; an entry left ``None`` (a user actor without a full spec)
+makes the collector fall back to that one call, as for any TorchRL policy.
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ from typing import Callable
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.data import Composite, Unbounded
+from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs.transforms import Compose, TensorDictPrimer
 from torchrl.envs.utils import ExplorationType, exploration_type
 
@@ -164,8 +172,29 @@ class _MixingPolicy(TensorDictModuleBase):
             self.generator.set_state(torch.frombuffer(bytearray(saved[1]), dtype=torch.uint8))
         self._owner_pid = os.getpid()
 
+    def _state_specs(self) -> Composite:
+        """Specs of the per-env state entries (none for step-wise injection)."""
+        return Composite()
+
     def _state_primer(self) -> TensorDictPrimer | None:
-        return None
+        specs = self._state_specs()
+        return TensorDictPrimer(specs, expand_specs=True) if len(specs.keys()) else None
+
+    @property
+    def spec(self) -> Composite:
+        """The spec of every out key (unbatched): the actor's and the heuristic's where they
+        declare one (``None`` where they do not), ``relay_source`` and the relay's state."""
+        spec = Composite({k: None for k in self.out_keys})
+        for module in (self.heuristic, self.actor):  # the actor's entries win (the action)
+            mspec = getattr(module, "spec", None)
+            if isinstance(mspec, Composite):
+                for key in module.out_keys:
+                    if key in mspec.keys(True, True) and mspec[key] is not None:
+                        spec[key] = mspec[key].clone()
+        spec[self.source_key] = Categorical(2, shape=(1,), dtype=torch.int64)
+        for key, s in self._state_specs().items(True, True):
+            spec[key] = s.clone()
+        return spec
 
     def make_tensordict_primer(self):
         """The primer(s) an env needs so this policy's per-env state survives steps and resets.
@@ -341,17 +370,12 @@ class RelayPolicy(_MixingPolicy):
         if step_count_key not in self.in_keys:
             self.in_keys = [*self.in_keys, step_count_key]
 
-    def _state_primer(self) -> TensorDictPrimer:
+    def _state_specs(self) -> Composite:
         n = max(self.num_segments - 1, 1)
-        return TensorDictPrimer(
-            Composite(
-                {
-                    self.switches_key: Unbounded(shape=(n,), dtype=torch.int64),
-                    self.first_key: Unbounded(shape=(1,), dtype=torch.int64),
-                }
-            ),
-            expand_specs=True,
-        )
+        return Composite({
+            self.switches_key: Unbounded(shape=(n,), dtype=torch.int64),
+            self.first_key: Unbounded(shape=(1,), dtype=torch.int64),
+        })
 
     def _source(self, tensordict: TensorDictBase, batch_shape: torch.Size) -> torch.Tensor:
         device = tensordict.device

@@ -15,6 +15,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Bounded, Composite
 
 from torchrl_sherpa.heuristics.coords import phase_of
 
@@ -147,6 +148,16 @@ class Heuristic(TensorDictModuleBase):
         """
         cond = self.conditions(observation, goal)
         return self.act(observation, goal, cond), cond
+
+    @property
+    def spec(self) -> Composite:
+        """The spec of the outputs: the action in ``[-1, 1]^action_dim`` (the rules clamp it)
+        and the phase index in ``[-1, K-1]`` (``-1``: no condition holds). A collector reads it
+        instead of calling the heuristic to find its outputs."""
+        return Composite({
+            self.action_key: Bounded(-1.0, 1.0, shape=(self.action_dim,)),
+            self.phase_key: Bounded(-1, max(self.num_conditions - 1, -1), shape=(1,), dtype=torch.int64),
+        })
 
     @property
     def num_conditions(self) -> int:

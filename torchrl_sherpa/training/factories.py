@@ -7,12 +7,14 @@ from typing import Sequence
 import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
+from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase
 from tensordict.nn import TensorDictSequential
 from torchrl.modules import (
     MLP,
     AdditiveGaussianModule,
     ProbabilisticActor,
+    SafeModule,
     TanhModule,
     TanhNormal,
     ValueOperator,
@@ -92,7 +94,9 @@ def make_sac_actor(
         *_policy_trunk(env, 2 * action_spec.shape[-1], hidden, activation, obs_key, device, obs_norm),
         NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
     )
-    module = TensorDictModule(net, in_keys=[obs_key], out_keys=["loc", "scale"])
+    # loc's and scale's specs too: with every out key's spec known, a collector needs no dry call
+    params = Composite(loc=Unbounded(action_spec.shape, device=device), scale=Unbounded(action_spec.shape, device=device))
+    module = SafeModule(net, in_keys=[obs_key], out_keys=["loc", "scale"], spec=params)
     return ProbabilisticActor(
         module,
         in_keys=["loc", "scale"],
