@@ -15,10 +15,11 @@ from torchrl_sherpa.training import evaluate_heuristic
 # first 200 of the 500 episodes of docs/heuristics.md), for float differences between machines;
 # FetchSlide's sliding is the least reproducible, its floor is ~10 points below
 FLOORS = {  # measured on these 200 episodes (2026-12-16): 100, 100, 100, 39.5, 100, 94.5, 85.5, 79.5%
+    # (FetchSlide's superior since 2026-12-17, root-distance strike and carried far goals: 50.5%)
     ("FetchReach-v4", "superior"): 0.95,
     ("FetchPush-v4", "superior"): 0.95,
     ("FetchPickAndPlace-v4", "superior"): 0.95,
-    ("FetchSlide-v4", "superior"): 0.30,
+    ("FetchSlide-v4", "superior"): 0.40,
     ("PandaReach-v3", "superior"): 0.95,
     ("PandaPush-v3", "superior"): 0.90,
     ("PandaPickAndPlace-v3", "superior"): 0.80,
@@ -34,7 +35,7 @@ def test_success_floor(task, variant):
     assert rate >= FLOORS[(task, variant)], rate
 
 
-@pytest.mark.parametrize("task", ["FetchReach-v4", "FetchPush-v4", "PandaReach-v3"])
+@pytest.mark.parametrize("task", ["FetchReach-v4", "FetchPush-v4", "FetchSlide-v4", "PandaReach-v3"])
 def test_inferior_is_clearly_worse(task):
     sup = evaluate_heuristic(task, "superior", episodes=100, seed=0, num_envs=10)["success"]
     inf = evaluate_heuristic(task, "inferior", episodes=100, seed=0, num_envs=10)["success"]
@@ -136,3 +137,32 @@ def test_compile_core_asks_inductor_for_the_vectorized_loop(monkeypatch):
     assert seen.pop("kw")["options"] == {"cpp.enable_tiling_heuristics": True, "max_autotune": False}  # the user's wins
     make_heuristic("FetchPush-v4").compile_core(mode="reduce-overhead")  # torch.compile refuses mode + options
     assert seen.pop("kw") == {"mode": "reduce-overhead"}
+
+
+def _slide_state(dist: float, puck_v: float = 0.0, gap: float = 0.06) -> TensorDict:
+    """A FetchSlide state: the gripper ``gap`` behind the puck on the puck-goal line (+x), at
+    puck height; the puck ``dist`` from its goal and moving at ``puck_v`` per step along +x."""
+    obs = torch.zeros(1, 25)
+    obj = torch.tensor([1.3, 0.75, 0.42])
+    obs[0, 0:3] = obj - torch.tensor([gap, 0.0, 0.0])
+    obs[0, 3:6] = obj
+    obs[0, 14] = puck_v - 0.5 * puck_v  # Fetch's object velocity is relative to the gripper's
+    obs[0, 20] = 0.5 * puck_v
+    goal = (obj + torch.tensor([dist, 0.0, 0.0])).unsqueeze(0)
+    return TensorDict({"observation": obs, "desired_goal": goal}, [1])
+
+
+def test_slide_strike_speed_grows_with_the_root_of_the_distance_and_far_pucks_are_carried():
+    from torchrl_sherpa.heuristics import SlideHeuristic
+
+    h = SlideHeuristic(angle_correction=False, strike_reach=0.45, follow_through=True, release_dist=0.5)
+    near, mid = (float(h(_slide_state(d))["action"][0, 0]) for d in (0.1, 0.4))
+    assert near == pytest.approx((0.1 / 0.45) ** 0.5, abs=1e-4) and mid == pytest.approx(2 * near, abs=1e-4)
+    assert float(SlideHeuristic(angle_correction=False)(_slide_state(0.1))["action"][0, 0]) == pytest.approx(0.6)
+    # a moving puck in contact: carried while farther than release_dist, let go inside it
+    assert float(h(_slide_state(0.6, puck_v=0.03, gap=0.04))["action"][0, 0]) == pytest.approx(1.0)
+    assert float(h(_slide_state(0.45, puck_v=0.03, gap=0.04))["action"][0, :3].abs().max()) == 0.0
+    # out of contact (the puck left the gripper behind) or without follow-through: let go
+    assert float(h(_slide_state(0.6, puck_v=0.03, gap=0.08))["action"][0, :3].abs().max()) == 0.0
+    plain = SlideHeuristic(angle_correction=False, strike_reach=0.45)
+    assert float(plain(_slide_state(0.6, puck_v=0.03, gap=0.04))["action"][0, :3].abs().max()) == 0.0

@@ -41,8 +41,11 @@ HEURISTICS: dict[str, dict[str, Callable[[], Heuristic]]] = {
     },
     "FetchSlide-v4": {
         # our lateral strike correction measured worse (32% vs 39.5% on 200 episodes), so the
-        # superior variant strikes along the gripper-puck line without it
-        "superior": lambda: SlideHeuristic(angle_correction=False),
+        # superior variant strikes along the gripper-puck line without it; the strike's speed
+        # grows with the root of the distance (a free puck slides v0²/2a), and a goal beyond
+        # one strike's reach gets the puck carried until 0.5 m from it (docs/heuristics.md)
+        "superior": lambda: SlideHeuristic(angle_correction=False, strike_reach=0.45, follow_through=True,
+                                           release_dist=0.5),
         # weaker strike (the paper removed a contact-angle correction; ours did not help)
         "inferior": lambda: SlideHeuristic(angle_correction=False, strike_gain=1.6),
     },

@@ -346,8 +346,15 @@ class SlideHeuristic(PushHeuristic):
     Align behind the puck on the puck-goal line (as :class:`PushHeuristic`), then drive through
     it at a speed that grows with the distance to cover, and stop once the puck slides away.
     ``angle_correction`` keeps re-aiming the strike through the puck centre toward the goal
-    while approaching; without it (the inferior variant) the strike direction is the one seen
-    at the start of the approach's last rule and is never corrected laterally.
+    while approaching; without it the strike direction is the one seen at the start of the
+    approach's last rule and is never corrected laterally.
+
+    Strike speed: ``strike_gain × distance`` (clamped to [0.2, 1]), or with ``strike_reach``
+    ``sqrt(distance / strike_reach)`` (a free puck slides ``v0² / 2a``: full speed for a goal
+    ``strike_reach`` away). With ``follow_through`` a moving puck still touching the gripper
+    (``contact`` behind it) is carried while it is farther than ``release_dist`` from the goal,
+    then let go (goals beyond one strike's reach). The registry's superior FetchSlide variant
+    uses both (48.4% against 34.6% without, 500 episodes; docs/heuristics.md).
 
     Condition set: as :class:`PushHeuristic` (``above_prepush_point``, ``aligned_behind_block``,
     ``block_at_goal``).
@@ -357,12 +364,18 @@ class SlideHeuristic(PushHeuristic):
         'aligned_behind_block'
     """
 
-    def __init__(self, strike_gain: float = 6.0, angle_correction: bool = True, **kwargs) -> None:
+    def __init__(self, strike_gain: float = 6.0, angle_correction: bool = True, follow_through: bool = False,
+                 release_dist: float = 0.40, contact: float = 0.045, strike_reach: float | None = None,
+                 **kwargs) -> None:
         kwargs.setdefault("offset", 0.06)
         kwargs.setdefault("align_tol", 0.008)
         super().__init__(action_dim=4, **kwargs)
         self.strike_gain = strike_gain
         self.angle_correction = angle_correction
+        self.follow_through = follow_through
+        self.release_dist = release_dist
+        self.contact = contact
+        self.strike_reach = strike_reach
 
     def _move(self, observation, geometry, conditions):
         ee, obj, u, dist, behind, along, lateral, height = geometry
@@ -381,13 +394,23 @@ class SlideHeuristic(PushHeuristic):
         else:
             to_obj = C.sub(obj[:2], ee[:2])
             strike_dir = C.div(to_obj, C.norm(to_obj).clamp_min(1e-6))
-        speed = (self.strike_gain * dist).clamp(0.2, 1.0)
+        if self.strike_reach is None:
+            speed = (self.strike_gain * dist).clamp(0.2, 1.0)
+        else:  # a free puck slides v0²/(2a): the launch speed grows with the root of the distance
+            speed = (dist / self.strike_reach).clamp_min(0.0).sqrt().clamp(0.2, 1.0)
         strike = (*C.scale(strike_dir, speed), (self.gain * (low_z - ee[2])).clamp(-1, 1))
         if self.angle_correction:
             lat = C.sub(behind, ee[:2])
             lat = C.sub(lat, C.scale(u, C.dot(lat, u)))
             strike = (*C.add(strike[:2], C.clamp(C.scale(lat, self.gain), -0.3, 0.3)), strike[2])
-        move = C.where(c_aligned & ~moving, strike, move)
-        stop = moving | c_goal
+        if self.follow_through:
+            # a goal beyond one strike's reach: carry the puck (in contact, behind it) until it
+            # is release_dist from the goal, then let it slide the rest
+            follow = moving & (dist > self.release_dist) & (along < 0) & (along > -self.contact)
+            move = C.where((c_aligned & ~moving) | follow, strike, move)
+            stop = (moving & ~follow) | c_goal
+        else:
+            move = C.where(c_aligned & ~moving, strike, move)
+            stop = moving | c_goal
         move = C.where(stop, (torch.zeros_like(low_z),) * 3, move)
         return [*move, -torch.ones_like(low_z)]
