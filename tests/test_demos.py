@@ -170,6 +170,12 @@ def test_gail_refuses_a_penalty_centre_its_torchrl_loss_does_not_have(tmp_path):
     cfg = make_config(["method=gail", "env.task=FetchReach-v4", "il.gp_target=0", "logger.backend=none"])
     with pytest.raises(ValueError, match="il.gp_target=0.0: .*method=gail allows only 1"):
         train(cfg, tmp_path)
+    cfg = make_config(["method=gail", "env.task=FetchReach-v4", "il.airl_logp_clip=10", "logger.backend=none"])
+    with pytest.raises(ValueError, match="il.airl_logp_clip=10.0: .*method=gail has none"):
+        train(cfg, tmp_path)
+    cfg = make_config(["method=airl", "env.task=FetchReach-v4", "il.airl_logp_clip=0", "logger.backend=none"])
+    with pytest.raises(ValueError, match="il.airl_logp_clip=0.0: use a value > 0"):
+        train(cfg, tmp_path)
 
 
 TINY = ["env.task=FetchReach-v4", "collector.total_frames=300", "collector.learning_starts=100",

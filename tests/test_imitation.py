@@ -180,6 +180,29 @@ def _gail_at(gp_target: float):
     return AdversarialIRLLoss(SACLoss(pi, qvalue()), pi, kind="gail", discriminator=module, gp_target=gp_target)
 
 
+def test_airl_logp_clip_clamps_the_policy_term_of_the_logit():
+    from torchrl_sherpa.imitation.common import _log_prob
+
+    pi = actor()
+    sac = SACLoss(pi, qvalue(), num_qvalue_nets=2, delay_qvalue=True)
+    sac.make_value_estimator(gamma=0.9)
+    td = batch()
+    td["action"][:64] = -1.0  # the expert holds its command on the bound (Fetch's gripper at -1)
+    with torch.no_grad():
+        raw = _log_prob(pi, td[:64], td["action"][:64])
+    clip = 0.5 * float(raw.abs().min())  # binds on every expert row
+    for c in (None, clip):
+        g, h = StateActionNet(OBS, 1, (8,)), StateNet(OBS, (8,))
+        for net in (g, h):  # f = 0: the logit is -log π alone
+            last = [m for m in net.modules() if isinstance(m, nn.Linear)][-1]
+            nn.init.zeros_(last.weight), nn.init.zeros_(last.bias)
+        loss = AdversarialIRLLoss(sac, pi, kind="airl", g=g, h=h, gamma=0.9, gp_lambda=0.0, logp_clip=c)
+        lp = raw if c is None else raw.clamp(-c, c)
+        assert float(loss(td)["d_expert"]) == pytest.approx(float(torch.sigmoid(-lp).mean()), abs=1e-5)
+    with pytest.raises(ValueError, match="logp_clip=0"):
+        AdversarialIRLLoss(sac, pi, kind="airl", g=StateActionNet(OBS, 1, (8,)), h=StateNet(OBS, (8,)), logp_clip=0)
+
+
 def test_iq_learn_q_ranks_the_expert_action_first_and_the_actor_follows():
     pi = actor()
     loss = IQLearnLoss(actor_network=pi, qvalue_network=qvalue(), alpha_init=0.01, fixed_alpha=True, chi2_alpha=0.5)

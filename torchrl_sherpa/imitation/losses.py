@@ -55,7 +55,9 @@ class AdversarialIRLLoss(_Delegating):
       ``-log(1 - D)``.
     * ``kind="airl"``: ``g`` (a :class:`StateActionNet`) and ``h`` (a :class:`StateNet`) make
       ``f(s, a, s') = g(s, a) + γ(1 - d) h(s') - h(s)``; the discriminator's logit is
-      ``f - log π(a|s)`` (the current actor's, detached); its loss is BCE (expert 1, policy 0)
+      ``f - log π(a|s)`` (the current actor's, detached; with ``logp_clip`` clamped to
+      ``[-logp_clip, logp_clip]``: a tanh policy's density at an expert action on the bound, such
+      as Fetch's gripper command held at -1, is unbounded); its loss is BCE (expert 1, policy 0)
       plus ``gp_lambda`` times a gradient penalty on ``f`` centred at ``gp_target`` (1:
       one-centred, WGAN-GP; 0: zero-centred, which keeps ``f`` flat); SAC's reward is ``f`` (the
       ``-log π`` part of the logit is SAC's own entropy term).
@@ -92,6 +94,7 @@ class AdversarialIRLLoss(_Delegating):
         obs_key="observation_goal",
         source_key=SOURCE_KEY,
         gp_target: float = 1.0,
+        logp_clip: float | None = None,
     ) -> None:
         super().__init__()
         if kind not in ("gail", "airl"):
@@ -101,6 +104,9 @@ class AdversarialIRLLoss(_Delegating):
         if gp_target < 0 or (kind == "gail" and gp_target != 1):
             raise ValueError(f"gp_target={gp_target!r}: use a value >= 0 for airl; gail's penalty is TorchRL's "
                              "GAILLoss's, one-centred (1).")
+        if logp_clip is not None and not logp_clip > 0:
+            raise ValueError(f"logp_clip={logp_clip!r}: use a value > 0, or None (no clamp).")
+        self.logp_clip = None if logp_clip is None else float(logp_clip)
         self.rl = rl_loss
         self.__dict__["_actor"] = actor  # a submodule of rl already
         self.kind, self.gamma, self.gp_lambda, self.gp_target = kind, float(gamma), float(gp_lambda), float(gp_target)
@@ -153,6 +159,8 @@ class AdversarialIRLLoss(_Delegating):
                 with torch.no_grad():
                     lp = torch.cat([_log_prob(self._actor, ek, ek.get("action")),
                                     _log_prob(self._actor, pk, pk.get("action"))]).unsqueeze(-1)
+                    if self.logp_clip is not None:
+                        lp = lp.clamp(-self.logp_clip, self.logp_clip)
                 both = torch.cat([ek, pk], 0)
                 logits = self._airl_f(both) - lp
                 labels = torch.cat([torch.ones(k, 1), torch.zeros(k, 1)]).to(logits)

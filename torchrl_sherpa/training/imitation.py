@@ -71,6 +71,8 @@ class ILConfig:
     gp_lambda: float = 10.0  #: weight of the gradient penalty of every discriminator and ν
     #: its centre: 1 one-centred (WGAN-GP, the authors'), 0 zero-centred (R1-like: flat f); gail: only 1
     gp_target: float = 1.0
+    #: AIRL: clamp log π(a|s) in the logit f - log π to [-c, c] (null: no clamp, the paper's form)
+    airl_logp_clip: Optional[float] = None
     chi2_alpha: float = 0.5  #: IQ-Learn's χ² regulariser: 1/(4 α) E[(Q - γV')²]
     iq_temperature: float = 0.01  #: IQ-Learn's fixed entropy temperature (the authors': 0.01)
     valuedice_alpha: float = 0.1  #: ValueDICE's replay mixing weight
@@ -211,7 +213,8 @@ def make_il_loss(cfg: DictConfig, env, actor, qvalue, ctx: BuildContext | None =
         rl = make_sac_loss(actor, qvalue, gamma=gamma, alpha_init=cfg.optim.alpha_init)
         kw = {"discriminator": module, "disc_norm": nets[0].norm} if name == "gail" else {"g": nets[0], "h": nets[1]}
         return rl, AdversarialIRLLoss(rl, actor, kind=name, gamma=gamma, gp_lambda=il.gp_lambda,
-                                   gp_target=il.gp_target, **kw)
+                                   gp_target=il.gp_target, logp_clip=il.airl_logp_clip if name == "airl" else None,
+                                   **kw)
     if name == "valuedice":
         loss = ValueDICELoss(actor, nets[0], gamma=gamma, alpha=il.valuedice_alpha, gp_lambda=il.gp_lambda,
                              gp_target=il.gp_target)
@@ -259,16 +262,21 @@ def _check_il(cfg: DictConfig) -> None:
     if cfg.demos.path is not None and not Path(str(cfg.demos.path)).expanduser().is_dir():
         raise ValueError(f"demos.path={cfg.demos.path!r} is no directory: collect demonstrations with "
                          f"python recipes/collect_demos.py env.task={cfg.env.task} out=<dir>, or leave it null.")
-    for key in ("lr", "chi2_alpha", "iq_temperature", "actor_lr"):
+    for key in ("lr", "chi2_alpha", "iq_temperature", "actor_lr", "airl_logp_clip"):
         if cfg.il[key] is not None and not float(cfg.il[key]) > 0:
             raise ValueError(f"il.{key}={cfg.il[key]!r}: use a value > 0.")
     if float(cfg.il.gp_lambda) < 0 or not 0 <= float(cfg.il.valuedice_alpha) < 1 or float(cfg.il.demodice_alpha) < 0:
         raise ValueError(f"il.gp_lambda={cfg.il.gp_lambda}, il.valuedice_alpha={cfg.il.valuedice_alpha}, "
                          f"il.demodice_alpha={cfg.il.demodice_alpha}: use gp_lambda >= 0, valuedice_alpha in [0, 1) "
                          "and demodice_alpha >= 0.")
-    if float(cfg.il.gp_target) < 0 or (cfg.method == "gail" and float(cfg.il.gp_target) != 1):
-        raise ValueError(f"il.gp_target={cfg.il.gp_target!r}: use 1 (one-centred) or 0 (zero-centred); method=gail "
-                         "allows only 1 (TorchRL's GAILLoss penalty is one-centred).")
+    if float(cfg.il.gp_target) < 0 or (cfg.method not in ("airl", "valuedice", "demodice")
+                                        and float(cfg.il.gp_target) != 1):
+        raise ValueError(f"il.gp_target={cfg.il.gp_target!r}: use 1 (one-centred) or 0 (zero-centred) with airl, "
+                         f"valuedice or demodice; method={cfg.method} allows only 1 (gail: TorchRL's GAILLoss "
+                         "penalty is one-centred; bc and iq_learn have no penalty).")
+    if cfg.il.airl_logp_clip is not None and cfg.method != "airl":
+        raise ValueError(f"il.airl_logp_clip={cfg.il.airl_logp_clip!r}: it clamps AIRL's log π term; "
+                         f"method={cfg.method} has none, leave it null.")
 
 
 _TARGETS = {"bc": "none", "gail": "soft", "airl": "soft", "iq_learn": "soft", "valuedice": "none", "demodice": "none"}
