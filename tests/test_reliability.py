@@ -19,11 +19,19 @@ LONG = [a for a in TINY if not a.startswith(("collector.total_frames", "checkpoi
 LONG += ["collector.total_frames=600", "checkpoint.every_frames=100", "eval.every_frames=200", "checkpoint.keep=3"]
 
 
+def sigint_default() -> None:
+    """``preexec_fn``: the child starts with SIGINT at its default action, so Python turns it into
+    KeyboardInterrupt. A shell without job control starts background jobs (``cmd &``) with
+    SIGINT ignored, and a child inherits that: a test run so would see its Ctrl-C ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def launch(run_dir, *extra):
     env = dict(os.environ, WANDB_MODE="offline", PYTHONUNBUFFERED="1")
     return subprocess.Popen(
         [sys.executable, str(ROOT / "recipes" / "sherpa_sac.py"), *LONG, f"hydra.run.dir={run_dir}", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, stdin=subprocess.DEVNULL,
+        preexec_fn=sigint_default,
     )
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 import torch
 from omegaconf import OmegaConf
-from test_reliability import launch, wait_for_checkpoint
+from test_reliability import launch, sigint_default, wait_for_checkpoint
 from test_training import ROOT, TINY
 
 from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints, load_checkpoint
@@ -310,7 +310,8 @@ def test_ctrl_c_during_setup_is_one_line_not_a_traceback(tmp_path):
                     "from torchrl_sherpa.heuristics.strategies import ReachHeuristic as Slow\n")
     proc = subprocess.Popen([sys.executable, RECIPE, *TINY, f"heuristic.source={slow}:Slow",
                              f"hydra.run.dir={tmp_path / 'run'}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=dict(os.environ, WANDB_MODE="offline"), stdin=subprocess.DEVNULL)
+                            text=True, env=dict(os.environ, WANDB_MODE="offline"), stdin=subprocess.DEVNULL,
+                            preexec_fn=sigint_default)
     deadline = time.time() + 120
     while not marker.exists():
         assert proc.poll() is None and time.time() < deadline, proc.stderr.read()[-2000:]
