@@ -30,6 +30,7 @@ from torchrl.data import HERReplayBuffer, LazyTensorStorage
 
 from torchrl_sherpa.episodes import EpisodeStager
 from torchrl_sherpa.envs import POLICY_OBS_KEY
+from torchrl_sherpa.replay import TrainerReplay
 
 __all__ = ["GoalHERReplayBuffer", "HERReplay", "make_goal_reward_fn"]
 
@@ -143,7 +144,7 @@ class GoalHERReplayBuffer(HERReplayBuffer):
         return data, info
 
 
-class HERReplay:
+class HERReplay(TrainerReplay):
     """One HER buffer in the Trainer, with the interface of :class:`~torchrl_sherpa.SourceSplitReplayBuffer`.
 
     :meth:`extend` takes a collector batch (``[T]`` or ``[num_envs, T]``), keeps each env's
@@ -242,17 +243,6 @@ class HERReplay:
         if len(self.buffer) == 0:
             raise RuntimeError("The HER buffer holds no finished episode yet: nothing to sample.")
         return self.buffer.sample(batch_size or self.batch_size)
-
-    def _trainer_sample(self, batch: TensorDictBase | None) -> TensorDictBase:
-        if len(self) < max(self.learning_starts, 1):
-            raise StopIteration  # the Trainer skips this batch's updates (see SourceSplitReplayBuffer)
-        return self.sample()
-
-    def register(self, trainer, name: str = "replay_buffer") -> None:
-        """Hooks into a :class:`~torchrl.trainers.Trainer`: store collected batches, sample updates."""
-        trainer.register_op("batch_process", self.extend)
-        trainer.register_op("process_optim_batch", self._trainer_sample)
-        trainer.register_module(name, self)
 
     def sizes(self) -> dict[str, int]:
         return {"her": len(self.buffer)}

@@ -12,7 +12,7 @@ from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl_sherpa.episodes import EpisodeStager
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
 
-__all__ = ["SourceSplitReplayBuffer", "make_source_buffers"]
+__all__ = ["SourceSplitReplayBuffer", "TrainerReplay", "make_source_buffers"]
 
 
 def make_source_buffers(
@@ -36,7 +36,33 @@ def make_source_buffers(
     return out[0], out[1]
 
 
-class SourceSplitReplayBuffer:
+class TrainerReplay:
+    """How the package's replays join a :class:`~torchrl.trainers.Trainer`: collected batches go
+    to ``extend`` (``batch_process``), each update takes ``sample()`` (``process_optim_batch``).
+    Until :meth:`_ready_frames` reaches ``learning_starts`` (at least 1) an update raises
+    ``StopIteration``, on which the Trainer ends the batch's optimisation loop (a ``None`` would
+    make it train on the raw collected batch instead). Subclasses define ``extend``, ``sample``
+    and ``learning_starts``."""
+
+    learning_starts: int = 0
+
+    def _ready_frames(self) -> int:
+        """The frames that count toward ``learning_starts`` (all the stored ones by default)."""
+        return len(self)
+
+    def _trainer_sample(self, batch: TensorDictBase | None) -> TensorDictBase:
+        if self._ready_frames() < max(self.learning_starts, 1):
+            raise StopIteration
+        return self.sample()
+
+    def register(self, trainer, name: str = "replay_buffer") -> None:
+        """Hooks into a :class:`~torchrl.trainers.Trainer`: store collected batches, sample updates."""
+        trainer.register_op("batch_process", self.extend)
+        trainer.register_op("process_optim_batch", self._trainer_sample)
+        trainer.register_module(name, self)
+
+
+class SourceSplitReplayBuffer(TrainerReplay):
     """Routes transitions to D_H or D_RL by their ``"relay_source"`` and samples balanced batches.
 
     * :meth:`extend` takes a collector batch (any shape; ``("collector", "mask")`` honoured),
@@ -216,20 +242,6 @@ class SourceSplitReplayBuffer:
         if len(parts) == 1:
             return parts[0]
         return torch.cat(parts, 0)
-
-    # -- Trainer integration -------------------------------------------------------------
-    def _trainer_sample(self, batch: TensorDictBase | None) -> TensorDictBase:
-        if len(self) < max(self.learning_starts, 1):
-            # the Trainer ends this batch's optimisation loop on StopIteration (a None would make
-            # it train on the raw collected batch instead)
-            raise StopIteration
-        return self.sample()
-
-    def register(self, trainer, name: str = "replay_buffer") -> None:
-        """Hooks into a :class:`~torchrl.trainers.Trainer`: route collected batches, sample updates."""
-        trainer.register_op("batch_process", self.extend)
-        trainer.register_op("process_optim_batch", self._trainer_sample)
-        trainer.register_module(name, self)
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -10,11 +10,12 @@ from torchrl.data import TensorDictReplayBuffer
 
 from torchrl_sherpa.demos.data import _buffer, demo_buffer
 from torchrl_sherpa.relay import ACTOR
+from torchrl_sherpa.replay import TrainerReplay
 
 __all__ = ["DemoReplay"]
 
 
-class DemoReplay:
+class DemoReplay(TrainerReplay):
     """The replay of the IL methods: demonstrations (expert rows) beside a second source.
 
     ``second`` is ``"online"`` (GAIL, AIRL, IQ-Learn, ValueDICE: collected frames go to an
@@ -98,16 +99,9 @@ class DemoReplay:
             parts.append(self._select(other.sample(k)))
         return torch.cat(parts, 0) if len(parts) > 1 else parts[0]
 
-    def _trainer_sample(self, batch) -> TensorDictBase:
-        if self.online is not None and len(self.online) < max(self.learning_starts, 1):
-            raise StopIteration  # the Trainer skips this batch's updates
-        return self.sample()
-
-    def register(self, trainer, name: str = "replay_buffer") -> None:
-        """Hooks into a :class:`~torchrl.trainers.Trainer` like the other replays."""
-        trainer.register_op("batch_process", self.extend)
-        trainer.register_op("process_optim_batch", self._trainer_sample)
-        trainer.register_module(name, self)
+    def _ready_frames(self) -> int:
+        # online methods wait for their online rows; offline ones start at once (demos on disk)
+        return len(self.online) if self.online is not None else len(self.demos)
 
     def buffers(self) -> dict[str, TensorDictReplayBuffer]:
         """What a checkpoint dumps: the online buffer (the demos are on disk already)."""
