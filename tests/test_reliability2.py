@@ -93,6 +93,24 @@ def test_a_safe_change_is_applied_and_recorded(stopped_run):
     assert summary["wall_time_s"] > load_checkpoint(list_checkpoints(stopped_run / "checkpoints")[0])["wall_time_s"]
 
 
+def test_a_finished_run_goes_on_when_a_resume_asks_for_more_frames(tmp_path):
+    """``resume=<run> collector.total_frames=<more>`` extends a finished run from its last
+    checkpoint (the old summary kept beside); the same budget, or none given, returns it."""
+    first = train(make_config(SHORT), tmp_path)
+    assert first["total_frames"] == 300
+    same = [f"resume={tmp_path}", "collector.total_frames=300"]
+    assert train(make_config([*SHORT, *same]), tmp_path, overrides=same) == first
+    # no budget on the command line: the default (50,000) is not a request to go on
+    assert train(make_config([f"resume={tmp_path}"]), tmp_path, overrides=[f"resume={tmp_path}"]) == first
+    more = [f"resume={tmp_path}", "collector.total_frames=500"]
+    summary = train(make_config([*SHORT, *more]), tmp_path, overrides=more)
+    assert summary["total_frames"] == 500 and summary["resumed_from"].endswith("ckpt_000000000300")
+    assert summary["eval_curve"]["frames"] == [0, 100, 200, 300, 400, 500]
+    assert summary["eval_curve"]["success"][:4] == first["eval_curve"]["success"]
+    assert json.loads((tmp_path / "summary_300frames.json").read_text())["total_frames"] == 300
+    assert RunDir(tmp_path).read_summary().total_frames == 500
+
+
 # 4. a corrupt newest checkpoint, an explicit one, a stray .tmp ------------------------------------
 
 @pytest.mark.parametrize("what", ["state", "buffer"])

@@ -22,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_sherpa.checkpoint import CheckpointError, verify_checkpoint
 from torchrl_sherpa.training.rundir import ResumeRefused, RunDir, refuse_unsafe
 
-__all__ = ["ResumeRefused", "override_keys", "resume_config", "resume_point", "resume_target"]
+__all__ = ["ResumeRefused", "extends_finished_run", "override_keys", "resume_config", "resume_point", "resume_target"]
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +69,34 @@ def resume_point(rundir: RunDir, resume: str | None, explicit: Path | None = Non
         return None, None  # nothing to resume: a fresh start
     detail = f" None of them loads: {'; '.join(errors)}" if errors else ""
     raise CheckpointError(f"resume={resume}: no usable checkpoint under {rundir.checkpoints_dir}.{detail}")
+
+
+def extends_finished_run(cfg: DictConfig, finished_frames: int, overrides: Sequence[str] | None) -> int | None:
+    """The larger budget a ``resume=`` asks of a run that already finished ``finished_frames``
+    env steps, or ``None`` (the run is complete: return its summary).
+
+    Only an explicit ``resume`` with a ``collector.total_frames`` above the finished budget goes
+    on: given on the command line (``overrides``), or, for a library call without a list, read
+    from ``cfg``. A plain re-launch (a sweep run again) still skips the finished run.
+
+    Examples:
+        >>> cfg = OmegaConf.create({"resume": "runs/r", "collector": {"total_frames": 50000}})
+        >>> extends_finished_run(cfg, 20000, ["resume=runs/r", "collector.total_frames=50000"])
+        50000
+        >>> extends_finished_run(cfg, 20000, ["resume=runs/r"]) is None   # no new budget given
+        True
+        >>> extends_finished_run(cfg, 50000, None) is None                # not above the finished one
+        True
+    """
+    if not cfg.get("resume"):
+        return None
+    if overrides is None:
+        frames = cfg.collector.total_frames
+    else:
+        frames = override_keys(overrides).get("collector.total_frames")
+    if frames is None or int(frames) <= int(finished_frames):
+        return None
+    return int(frames)
 
 
 def override_keys(overrides: Sequence[str]) -> dict[str, Any]:

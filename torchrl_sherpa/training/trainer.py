@@ -54,7 +54,7 @@ from torchrl_sherpa.training.hooks import (
 from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.observers import TrainMetrics, VideoHook
 from torchrl_sherpa.training.methods import BuildContext, build_method, get_method
-from torchrl_sherpa.training.resume import resume_config, resume_point, resume_target
+from torchrl_sherpa.training.resume import extends_finished_run, resume_config, resume_point, resume_target
 from torchrl_sherpa.training.rundir import RunDir, RunState, RunSummary
 
 __all__ = ["SherpaRun", "TrainingInterrupted", "build_run", "restore_run", "task_heuristic", "train"]
@@ -274,7 +274,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, overrides: Sequence[str] 
     """Runs the configured method and writes ``summary.json`` in ``run_dir``; returns the summary.
 
     * A run directory that already holds ``summary.json`` returns that summary at once (so a
-      re-launched sweep skips finished runs), unless ``force=true``.
+      re-launched sweep skips finished runs), unless ``force=true``, or a ``resume`` asks for a
+      larger ``collector.total_frames``: then it goes on from its last checkpoint, and the old
+      summary is kept as ``summary_<frames>frames.json``.
     * ``resume=auto`` continues from the newest loadable checkpoint in ``run_dir`` if any;
       ``resume=<run dir>`` continues that run, ``resume=<run dir>/checkpoints/ckpt_<frames>``
       that checkpoint. The config is the checkpoint's, with the user's ``overrides`` (the Hydra
@@ -287,10 +289,14 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, overrides: Sequence[str] 
     validate_config(cfg)  # refuse before making anything
     rundir, explicit = resume_target(cfg.get("resume"), run_dir)
     done = None if cfg.get("force", False) else _finished(rundir)
-    if done is not None:
+    more = None if done is None else extends_finished_run(cfg, done.total_frames, overrides)
+    if done is not None and more is None:
         log.info("%s exists: this run is complete, returning its summary", rundir.summary_path)
         return done.to_dict()
     with rundir.lock():
+        if more is not None:  # the old summary is kept beside, and the run reads as in progress
+            rundir.summary_path.rename(rundir.path / f"summary_{done.total_frames}frames.json")
+            log.info("%s finished at %d frames: going on to %d", rundir.path, done.total_frames, more)
         for partial in remove_partial(rundir.checkpoints_dir):
             log.warning("removed %s, a checkpoint whose writing was cut off", partial)
         ckpt_path, head = resume_point(rundir, cfg.get("resume"), explicit)
