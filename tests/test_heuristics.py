@@ -15,11 +15,11 @@ from torchrl_sherpa.training import evaluate_heuristic
 # first 200 of the 500 episodes of docs/heuristics.md), for float differences between machines;
 # FetchSlide's sliding is the least reproducible, its floor is ~10 points below
 FLOORS = {  # measured on these 200 episodes (2026-12-16): 100, 100, 100, 39.5, 100, 94.5, 85.5, 79.5%
-    # (FetchSlide's superior since 2026-12-17, root-distance strike and carried far goals: 50.5%)
+    # (FetchSlide's superior since 2026-12-18, contact-angle strike and carried far goals: 65.5%)
     ("FetchReach-v4", "superior"): 0.95,
     ("FetchPush-v4", "superior"): 0.95,
     ("FetchPickAndPlace-v4", "superior"): 0.95,
-    ("FetchSlide-v4", "superior"): 0.40,
+    ("FetchSlide-v4", "superior"): 0.55,
     ("PandaReach-v3", "superior"): 0.95,
     ("PandaPush-v3", "superior"): 0.90,
     ("PandaPickAndPlace-v3", "superior"): 0.80,
@@ -166,3 +166,22 @@ def test_slide_strike_speed_grows_with_the_root_of_the_distance_and_far_pucks_ar
     assert float(h(_slide_state(0.6, puck_v=0.03, gap=0.08))["action"][0, :3].abs().max()) == 0.0
     plain = SlideHeuristic(angle_correction=False, strike_reach=0.45)
     assert float(plain(_slide_state(0.6, puck_v=0.03, gap=0.04))["action"][0, :3].abs().max()) == 0.0
+
+
+def test_slide_carry_speed_is_linear_in_the_distance_and_stops_at_release_dist():
+    from torchrl_sherpa.heuristics import SlideHeuristic
+
+    h = SlideHeuristic(angle_correction=True, strike_reach=0.45, follow_through=True, release_dist=0.4, carry_reach=0.6)
+    # a moving puck in contact, on the +x line: pushed toward the goal at dist / carry_reach
+    for d in (0.45, 0.54):
+        a = h(_slide_state(d, puck_v=0.03, gap=0.04))["action"][0]
+        assert float(a[0]) == pytest.approx(d / 0.6, abs=1e-4) and float(a[1]) == pytest.approx(0.0, abs=1e-6)
+    assert float(h(_slide_state(0.7, puck_v=0.03, gap=0.04))["action"][0, 0]) == pytest.approx(1.0)  # clamped
+    # inside release_dist it lets go; at rest it strikes by the root rule as before
+    assert float(h(_slide_state(0.35, puck_v=0.03, gap=0.04))["action"][0, :3].abs().max()) == 0.0
+    assert float(h(_slide_state(0.3))["action"][0, 0]) == pytest.approx((0.3 / 0.45) ** 0.5, abs=1e-4)
+    # the registry's superior FetchSlide variant is this one
+    from torchrl_sherpa.heuristics import make_heuristic
+
+    reg = make_heuristic("FetchSlide-v4", "superior")
+    assert (reg.angle_correction, reg.release_dist, reg.carry_reach) == (True, 0.4, 0.6)

@@ -40,13 +40,13 @@ HEURISTICS: dict[str, dict[str, Callable[[], Heuristic]]] = {
         "inferior": lambda: PickAndPlaceHeuristic(max_speed=0.25),
     },
     "FetchSlide-v4": {
-        # our lateral strike correction measured worse (32% vs 39.5% on 200 episodes), so the
-        # superior variant strikes along the gripper-puck line without it; the strike's speed
-        # grows with the root of the distance (a free puck slides v0²/2a), and a goal beyond
-        # one strike's reach gets the puck carried until 0.5 m from it (docs/heuristics.md)
-        "superior": lambda: SlideHeuristic(angle_correction=False, strike_reach=0.45, follow_through=True,
-                                           release_dist=0.5),
-        # weaker strike (the paper removed a contact-angle correction; ours did not help)
+        # strike toward the goal (contact-angle correction) at a speed growing with the root of
+        # the distance (a free puck slides v0²/2a); a puck farther than 0.4 m from its goal is
+        # carried at a speed linear in that distance until 0.4 m from it, then let go
+        # (docs/heuristics.md)
+        "superior": lambda: SlideHeuristic(angle_correction=True, strike_reach=0.45, follow_through=True,
+                                           release_dist=0.4, carry_reach=0.6),
+        # weaker strike, no carry (the paper removed a contact-angle correction: docs/heuristics.md)
         "inferior": lambda: SlideHeuristic(angle_correction=False, strike_gain=1.6),
     },
     "PandaReach-v3": {

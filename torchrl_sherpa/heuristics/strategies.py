@@ -353,8 +353,11 @@ class SlideHeuristic(PushHeuristic):
     ``sqrt(distance / strike_reach)`` (a free puck slides ``v0² / 2a``: full speed for a goal
     ``strike_reach`` away). With ``follow_through`` a moving puck still touching the gripper
     (``contact`` behind it) is carried while it is farther than ``release_dist`` from the goal,
-    then let go (goals beyond one strike's reach). The registry's superior FetchSlide variant
-    uses both (48.4% against 34.6% without, 500 episodes; docs/heuristics.md).
+    then let go (goals beyond one strike's reach); ``carry_reach`` sets the carrying speed to
+    ``distance / carry_reach`` (clamped to [0.2, 1]; ``None``: the strike's speed): the speed
+    at which it is let go sets how far it slides (linear measured better than the root). The registry's
+    superior FetchSlide variant uses all of them (63.2% on 500 episodes, against 34.6% for the
+    plain strike; docs/heuristics.md).
 
     Condition set: as :class:`PushHeuristic` (``above_prepush_point``, ``aligned_behind_block``,
     ``block_at_goal``).
@@ -366,7 +369,7 @@ class SlideHeuristic(PushHeuristic):
 
     def __init__(self, strike_gain: float = 6.0, angle_correction: bool = True, follow_through: bool = False,
                  release_dist: float = 0.40, contact: float = 0.045, strike_reach: float | None = None,
-                 **kwargs) -> None:
+                 carry_reach: float | None = None, **kwargs) -> None:
         kwargs.setdefault("offset", 0.06)
         kwargs.setdefault("align_tol", 0.008)
         super().__init__(action_dim=4, **kwargs)
@@ -376,6 +379,7 @@ class SlideHeuristic(PushHeuristic):
         self.release_dist = release_dist
         self.contact = contact
         self.strike_reach = strike_reach
+        self.carry_reach = carry_reach
 
     def _move(self, observation, geometry, conditions):
         ee, obj, u, dist, behind, along, lateral, height = geometry
@@ -407,7 +411,11 @@ class SlideHeuristic(PushHeuristic):
             # a goal beyond one strike's reach: carry the puck (in contact, behind it) until it
             # is release_dist from the goal, then let it slide the rest
             follow = moving & (dist > self.release_dist) & (along < 0) & (along > -self.contact)
-            move = C.where((c_aligned & ~moving) | follow, strike, move)
+            carry = strike
+            if self.carry_reach is not None:  # carried along strike_dir at a speed linear in dist
+                cs = (dist / self.carry_reach).clamp(0.2, 1.0)
+                carry = (*C.scale(strike_dir, cs), strike[2])
+            move = C.where(follow, carry, C.where(c_aligned & ~moving, strike, move))
             stop = (moving & ~follow) | c_goal
         else:
             move = C.where(c_aligned & ~moving, strike, move)
