@@ -298,8 +298,14 @@ def test_every_preset_composes_in_hydra_as_in_make_config_and_is_valid(name):
     assert cfg.method == "sherpa"  # a preset changes options, never the method
 
 
-def test_fast_preset_exists():
-    assert "fast" in preset_names()
+def test_fast_preset_is_the_screen_winner_and_leaves_everything_else_as_the_paper():
+    """``+preset=fast`` is hindsight relabelling of the actor's rows (the lever that separated
+    in docs/results/levers/); every other key stays ``method=sherpa``'s."""
+    from torchrl_sherpa.training.rundir import config_changes
+
+    fast, paper = make_config(["+preset=fast"]), make_config([])
+    changes = config_changes(paper, fast)
+    assert {k: new for k, (_, new) in changes.items()} == {"preset": "fast", "her.split_relabel": "actor"}, changes
 
 
 # -- end to end ------------------------------------------------------------------------------------

@@ -1,10 +1,10 @@
 # @package _global_
-# The "learn faster" preset (a departure from the paper), provisional: handover horizon +
-# Monte-Carlo bound, the first two levers screened. Measured at 20k env steps on PandaPush-v3
-# (one seed) it is not ahead of method=sherpa (47.4% vs 49.4% on 500 episodes,
-# docs/results/levers/): no lever has won yet, so this is a candidate, not a result.
+# The "learn faster" preset (a departure from the paper): hindsight relabelling of the actor's
+# rows inside the D_H/D_RL split, the one lever of the screen that separated from method=sherpa
+# (PandaPush-v3, 20k env steps, 500 paired episodes: 63.8 / 65.6% on seeds 0 / 1 against
+# sherpa's 49.4%; docs/results/levers/). For now the same as +preset=her: no second lever has
+# won to combine with it (horizon, mcbound and nstep were level with sherpa; layernorm, redq
+# and cheap are unscreened). Until 2026-12-18 it was horizon + mcbound (47.4%).
 preset: fast
-relay:
-  switch_horizon: auto
-value:
-  mc_bound: heuristic
+her:
+  split_relabel: actor
