@@ -355,9 +355,9 @@ class SlideHeuristic(PushHeuristic):
     (``contact`` behind it) is carried while it is farther than ``release_dist`` from the goal,
     then let go (goals beyond one strike's reach); ``carry_reach`` sets the carrying speed to
     ``distance / carry_reach`` (clamped to [0.2, 1]; ``None``: the strike's speed): the speed
-    at which it is let go sets how far it slides (linear measured better than the root). The registry's
-    superior FetchSlide variant uses all of them (63.2% on 500 episodes, against 34.6% for the
-    plain strike; docs/heuristics.md).
+    at which it is let go sets how far it slides (linear measured better than the root). The
+    registry's superior FetchSlide variant uses all of them (63.2% on 500 episodes, against
+    34.6% for the plain strike; docs/heuristics.md).
 
     Condition set: as :class:`PushHeuristic` (``above_prepush_point``, ``aligned_behind_block``,
     ``block_at_goal``).

@@ -77,7 +77,7 @@ def extends_finished_run(cfg: DictConfig, finished_frames: int, overrides: Seque
 
     Only an explicit ``resume`` with a ``collector.total_frames`` above the finished budget goes
     on: given on the command line (``overrides``), or, for a library call without a list, read
-    from ``cfg``. A plain re-launch (a sweep run again) still skips the finished run.
+    from ``cfg``. A sweep run again with the same budget still skips its finished runs.
 
     Examples:
         >>> cfg = OmegaConf.create({"resume": "runs/r", "collector": {"total_frames": 50000}})
