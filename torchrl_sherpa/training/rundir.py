@@ -188,6 +188,11 @@ class RunDir:
         summary.run_dir = str(self.path)
         return _atomic_write(self.summary_path, json.dumps(summary.to_dict(), indent=2))
 
+    def keep_summary_aside(self, frames: int) -> Path:
+        """Move ``summary.json`` to ``summary_<frames>frames.json`` (a finished run going on to a
+        larger budget reads as in progress until it ends); returns the new path."""
+        return self.summary_path.rename(self.path / f"summary_{frames}frames.json")
+
     def eval_path(self, frames: int, episodes: int, seed: int) -> Path:
         """Where ``eval_run`` writes its JSON for a checkpoint."""
         return self.path / f"eval_{frames}frames_{episodes}ep_seed{seed}.json"

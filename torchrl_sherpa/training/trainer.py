@@ -295,7 +295,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, overrides: Sequence[str] 
         return done.to_dict()
     with rundir.lock():
         if more is not None:  # the old summary is kept beside, and the run reads as in progress
-            rundir.summary_path.rename(rundir.path / f"summary_{done.total_frames}frames.json")
+            rundir.keep_summary_aside(done.total_frames)
             log.info("%s finished at %d frames: going on to %d", rundir.path, done.total_frames, more)
         for partial in remove_partial(rundir.checkpoints_dir):
             log.warning("removed %s, a checkpoint whose writing was cut off", partial)
