@@ -6,6 +6,8 @@ heuristic on the same episodes. Prints the rates with 95% Wilson intervals and w
 JSON (``out=...``, default ``<run>/eval_<frames>frames_<episodes>ep_seed<seed>.json``).
 ``outcomes=true`` also says how the episodes went: steps to success, discounted return (at
 ``gamma=``, default the run's ``optim.gamma``), near misses, and per-episode figures in the JSON.
+Both players' episodes are checked against the heuristic's milestone conditions: the share of
+episodes that reached each is printed and written (``milestones_reached``): where they stall.
 """
 
 from __future__ import annotations
@@ -24,6 +26,11 @@ from torchrl_sherpa.training import RunDir, evaluate_run
 def _line(name: str, r: dict) -> str:
     lo, hi = r["ci95"]
     return f"{name}: {100 * r['success']:.1f}% (95% CI {100 * lo:.1f}-{100 * hi:.1f}) over {r['episodes']} episodes"
+
+
+def _milestones_line(r: dict, names: list[str]) -> str:
+    shares = r.get("milestones_reached") or []
+    return "  milestones reached: " + ", ".join(f"{n} {100 * s:.0f}%" for n, s in zip(names, shares))
 
 
 def _outcomes_line(o: dict) -> str:
@@ -52,10 +59,15 @@ def main(cfg: DictConfig) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     print(_line(f"{result['task']} {result['method']} actor at {result['frames']} frames", result))
+    names = result.get("milestone_names") or []
+    if names:
+        print(_milestones_line(result, names))
     if "outcomes" in result:
         print("  " + _outcomes_line(result["outcomes"]))
     if "heuristic" in result:
         print(_line(f"{result['task']} heuristic ({result['heuristic']['variant']})", result["heuristic"]))
+        if names and result["heuristic"].get("milestones_reached"):
+            print(_milestones_line(result["heuristic"], names))
         if "outcomes" in result["heuristic"]:
             print("  " + _outcomes_line(result["heuristic"]["outcomes"]))
     if "paired" in result:

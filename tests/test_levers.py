@@ -308,6 +308,17 @@ def test_fast_preset_is_the_screen_winner_and_leaves_everything_else_as_the_pape
     assert {k: new for k, (_, new) in changes.items()} == {"preset": "fast", "her.split_relabel": "actor"}, changes
 
 
+def test_her_layernorm_preset_is_exactly_the_her_and_layernorm_presets_together():
+    from torchrl_sherpa.training.rundir import config_changes
+
+    paper = make_config([])
+    def changed(name):
+        return {k: new for k, (_, new) in config_changes(paper, make_config([f"+preset={name}"])).items() if k != "preset"}
+    both = changed("her_layernorm")
+    assert both == {**changed("her"), **changed("layernorm")}
+    assert both == {"her.split_relabel": "actor", "network.critic_layer_norm": True}
+
+
 # -- end to end ------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("overrides", [

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import pytest
+import torch
 from mocks import make_mock_env, reach_first
 
 from torchrl_sherpa.training.evaluation import (
     episode_outcomes,
+    evaluate,
     evaluate_outcomes,
     evaluate_success,
     summarize_outcomes,
@@ -67,6 +69,42 @@ def test_evaluate_outcomes_plays_the_episodes_evaluate_success_plays():
     standing = ~out["success"]
     assert s["near_misses"] == int((out["goal_distance_start"][standing] < 0.1).sum())
     assert s["mean_steps_success"] == 20.0  # the mock does not end on success: every episode runs 20 steps
+
+
+class _TwoMilestones:
+    """Milestones of the mock: "moved" (off the start, not at the goal) and "at_goal" (exclusive)."""
+
+    observation_key, goal_key = "observation", "desired_goal"
+    condition_names = ("moved", "at_goal")
+
+    def conditions(self, observation, goal):
+        at_goal = (observation[..., :3] - goal).norm(dim=-1) < 0.05
+        moved = (observation[..., :3].norm(dim=-1) > 0.01) & ~at_goal
+        return torch.stack([moved, at_goal], -1)
+
+
+def test_milestones_are_checked_on_the_states_each_first_episode_reached():
+    # envs 0-3 move to the goal, 4-5 stand still; env 0 ends after one step and env 2 after 2, then
+    # they are reset and play on: what they reach afterwards must not count
+    ends = [1, 0, 2, 0, 3, 0]
+    td = make_mock_env((6,), max_steps=15, terminate_at=ends).rollout(15, reach_first(4), break_when_any_done=False,
+                                                                      auto_reset=True)
+    m = _TwoMilestones()
+    out = episode_outcomes(td, 0.9, milestones=m)
+    assert out["milestones"].shape == (6, 2) and out["milestones"].dtype == torch.bool
+    for i, end in enumerate(ends):
+        T = end or 15
+        held = m.conditions(td["next", "observation"][i, :T], td["next", "desired_goal"][i, :T])
+        assert out["milestones"][i].tolist() == held.any(0).tolist(), i
+    assert out["milestones"][[1, 3]].all()  # the movers with the whole time passed both milestones
+    assert not out["milestones"][[4, 5]].any()  # standing still reaches neither
+    assert not bool(out["milestones"][0, 1])  # one step of 0.05 does not reach a goal ~0.17 away
+    shares = summarize_outcomes(out)["milestones_reached"]
+    assert shares == pytest.approx(out["milestones"].double().mean(0).tolist())
+    played = evaluate(make_mock_env((6,), max_steps=15, terminate_at=ends), reach_first(4), 6, 15, milestones=m)
+    assert played.milestones_reached == shares and played.to_dict()["milestones_reached"] == shares
+    plain = evaluate(make_mock_env((6,), max_steps=15), reach_first(4), 6, 15)
+    assert plain.milestones_reached is None and "milestones_reached" not in plain.to_dict()
 
 
 def test_outcomes_refuse_a_discount_outside_0_1():

@@ -122,6 +122,25 @@ def _final_eval(run_dir: Path, frames: int, actor: float, heuristic: float, p: f
         {"success": actor, "episodes": 500, "heuristic": {"success": heuristic}, "paired": {"mcnemar_p": p}}))
 
 
+def test_milestone_table_shows_where_the_actor_and_the_heuristic_stall(tmp_path):
+    from torchrl_sherpa.screening import milestone_table
+
+    names = ["block1_grasped", "block1_placed", "block2_grasped", "stacked"]
+    for seed, (actor, heur) in enumerate([([0.5, 0.2, 0.0, 0.0], [1.0, 0.9, 0.9, 0.8]),
+                                          ([0.3, 0.0, 0.0, 0.0], [1.0, 0.9, 0.8, 0.7])]):
+        _write(tmp_path, {**_summary("FetchStack-v0", "sherpa", seed, [0.0, 0.0, 0.0]), "total_frames": 100})
+        (tmp_path / "FetchStack-v0/sherpa/superior" / f"seed{seed}" / "eval_100frames_500ep_seed0.json").write_text(
+            json.dumps({"success": 0.0, "episodes": 500, "milestone_names": names, "milestones_reached": actor,
+                        "heuristic": {"success": heur[-1], "milestone_names": names, "milestones_reached": heur}}))
+    _write(tmp_path, {**_summary("FetchStack-v0", "sac_her", 0, [0.0, 0.0, 0.0]), "total_frames": 100})  # no eval_run
+    header, rows = milestone_table(collect(load_summaries(tmp_path)))
+    assert [r[1] for r in rows] == ["sherpa"]
+    row = dict(zip(header, rows[0]))
+    assert row["seeds"] == "2" and row["success % (actor / heuristic)"] == "0.0 ± 0.0 / 75.0 ± 7.1"
+    assert row["milestones reached, % of episodes (actor / heuristic)"] == (
+        "block1_grasped 40/100 · block1_placed 10/90 · block2_grasped 0/85 · stacked 0/75")
+
+
 def test_final_table_pairs_each_actor_with_its_heuristic_and_counts_seeds_significantly_above(tmp_path):
     from torchrl_sherpa.screening import final_table
 

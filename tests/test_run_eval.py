@@ -37,6 +37,10 @@ def test_evaluate_run_plays_the_checkpoint_actor_and_the_heuristic(tiny_sweep):
     assert r["episodes"] == 4 and Path(r["checkpoint"]).name.endswith("200")  # rounded up to 2 rounds of 2
     assert 0.0 <= r["success"] <= 1.0 and r["ci95"][0] <= r["success"] <= r["ci95"][1]
     assert r["heuristic"]["success"] == 1.0 and r["heuristic"]["episodes"] == 4
+    # the heuristic's milestones on both players' episodes: FetchReach's one, "gripper at goal",
+    # is reached in every episode the heuristic solves, and in at least every one the actor does
+    assert r["milestone_names"] == r["heuristic"]["milestone_names"] == ["gripper_at_goal"]
+    assert r["heuristic"]["milestones_reached"] == [1.0] and r["milestones_reached"][0] >= r["success"]
     env = make_env("FetchReach-v4")
     actor, frames = load_actor(run, env)
     assert frames == 200 and _loaded_from(Path(r["checkpoint"]), actor)
@@ -119,6 +123,7 @@ def test_eval_run_cli_writes_json(tiny_sweep, tmp_path):
     assert r["outcomes"]["episodes"] == 2 and sum(r["paired"][k] for k in ("both", "actor_only", "heuristic_only", "neither")) == 2
     assert "actor at 200 frames" in proc.stdout and "heuristic (superior)" in proc.stdout
     assert "mean discounted return (gamma 0.95)" in proc.stdout and "same episodes: both" in proc.stdout
+    assert proc.stdout.count("milestones reached: gripper_at_goal ") == 2  # the actor's line and the heuristic's
     proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={tmp_path}"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "no config.yaml" in proc.stderr

@@ -193,6 +193,8 @@ def test_tiny_run_writes_summary_logs_and_checkpoint(tmp_path):
     assert sizes["d_h"] + sizes["d_rl"] == 200 and sizes["d_h"] > 0 and sizes["d_rl"] > 0
     assert list((tmp_path / "checkpoints").glob("ckpt_*"))
     assert list(tmp_path.rglob("eval/success.csv"))
+    # the heuristic's milestones, checked on the actor's evaluation episodes (FetchReach: one)
+    assert [p.name for p in tmp_path.rglob("eval/milestone/*.csv")] == ["gripper_at_goal.csv"]
 
 
 def test_nan_guard_stops_with_a_clear_error(tmp_path):

@@ -116,7 +116,7 @@ def _check_gamma(gamma) -> None:
         raise ValueError(f"gamma must be a number in [0, 1], got {gamma!r}.")
 
 
-def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
+def episode_outcomes(rollout: TensorDictBase, gamma: float, milestones=None) -> TensorDict:
     """How the first episode of each env in a ``[num_envs, T]`` rollout went.
 
     The episode is the env's first one (up to its first ``done``, or the whole rollout), as in
@@ -131,8 +131,12 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
         for the push tasks, the object) and ``discounted_return`` (``sum_t gamma^t r_t`` of the
         env's reward over the episode's steps, with no bootstrap after a time limit) and
         ``nonfinite_actions`` (steps whose action held a NaN or inf), ``steps_to_success`` (the
-        steps until ``is_success`` first held within the episode, ``-1`` if it never did); and, when the policy is a
-        heuristic that writes ``"heuristic_phase"``, ``last_phase`` (its phase on the last step).
+        steps until ``is_success`` first held within the episode, ``-1`` if it never did); when the policy is a
+        heuristic that writes ``"heuristic_phase"``, ``last_phase`` (its phase on the last step);
+        and with ``milestones`` (a :class:`~torchrl_sherpa.heuristics.Heuristic`, of any policy's
+        episodes), ``milestones`` (bool ``[num_envs, K]``: whether its milestone condition C_k held
+        on a state the episode reached, ``C_k`` of each step's next observation, as the phase
+        rewards test it).
 
     Examples:
         >>> from tensordict import TensorDict
@@ -171,6 +175,10 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float) -> TensorDict:
     phase = rollout.get("heuristic_phase", None)
     if phase is not None:  # the heuristic's condition phase on the episode's last step
         extra["last_phase"] = phase.reshape(*batch).gather(-1, last.unsqueeze(-1)).squeeze(-1)
+    if milestones is not None:
+        held = milestones.conditions(rollout.get(("next", milestones.observation_key)),
+                                     rollout.get(("next", milestones.goal_key))).bool()
+        extra["milestones"] = (held & in_episode.unsqueeze(-1)).any(-2)
     return TensorDict(
         {
             "success": _success_at(rollout, last).bool(),
@@ -231,11 +239,20 @@ class Evaluation:
         """95% Wilson interval of :attr:`success`."""
         return wilson_interval(self.successes, self.episodes)
 
+    @property
+    def milestones_reached(self) -> list[float] | None:
+        """The share of episodes that reached each milestone C_k (None when not checked)."""
+        held = self.outcomes.get("milestones", None)
+        return None if held is None else held.double().mean(0).tolist()
+
     def to_dict(self, outcomes: bool = False) -> dict:
-        """``{"episodes", "success", "ci95"}``, plus ``"outcomes"`` (:func:`summarize_outcomes`
-        with ``gamma`` and the per-episode lists in play order) when ``outcomes``."""
+        """``{"episodes", "success", "ci95", "nonfinite_action_steps"}`` (and ``"milestones_reached"``
+        when checked), plus ``"outcomes"`` (:func:`summarize_outcomes` with ``gamma`` and the
+        per-episode lists in play order) when ``outcomes``."""
         out = {"episodes": self.episodes, "success": self.success, "ci95": list(self.ci95),
                "nonfinite_action_steps": self.nonfinite_action_steps}
+        if self.milestones_reached is not None:
+            out["milestones_reached"] = self.milestones_reached
         if outcomes:
             out["outcomes"] = {"gamma": float(self.gamma), **summarize_outcomes(self.outcomes),
                                "per_episode": {k: v.tolist() for k, v in self.outcomes.items()}}
@@ -251,6 +268,7 @@ def evaluate(
     exploration: ExplorationType = ExplorationType.DETERMINISTIC,
     gamma: float = 1.0,
     callback: Callable[[EnvBase, TensorDictBase], None] | None = None,
+    milestones=None,
 ) -> Evaluation:
     """Plays ``policy`` for at least ``num_episodes`` whole episodes of ``env``: the one
     evaluation path (training's eval hook, the heuristic baseline, ``eval_run``,
@@ -260,6 +278,8 @@ def evaluate(
     so ``ceil(num_episodes / N) * N`` episodes are played, and the same seeded env plays the same
     episodes for any policy (so two policies pair episode by episode). ``gamma`` discounts the
     outcomes' returns. ``callback(env, td)``: see :func:`_rounds` (single env only).
+    ``milestones``: a heuristic whose milestone conditions each episode is checked against
+    (:func:`episode_outcomes`; :attr:`Evaluation.milestones_reached`).
 
     Examples:
         >>> from torchrl_sherpa.envs import make_env
@@ -271,7 +291,7 @@ def evaluate(
     """
     _check_gamma(gamma)  # before playing any episode
     rounds = _rounds(env, policy, num_episodes, max_steps, exploration, callback)
-    return Evaluation(torch.cat([episode_outcomes(td, gamma) for td in rounds]), float(gamma))
+    return Evaluation(torch.cat([episode_outcomes(td, gamma, milestones) for td in rounds]), float(gamma))
 
 
 def evaluate_success(
@@ -323,7 +343,7 @@ def summarize_outcomes(outcomes: TensorDictBase, near: float = 0.1) -> dict:
     def median(x, mask):
         return float(x[mask].double().median()) if bool(mask.any()) else None
 
-    return {
+    out = {
         "episodes": n,
         "success": k / n,
         "mean_discounted_return": float(outcomes["discounted_return"].double().mean()),
@@ -336,3 +356,6 @@ def summarize_outcomes(outcomes: TensorDictBase, near: float = 0.1) -> dict:
         "failure_median_achieved_displacement": median(outcomes["achieved_displacement"], fail),
         "median_goal_distance_start": float(outcomes["goal_distance_start"].double().median()),
     }
+    if "milestones" in outcomes.keys():  # the share of episodes that reached each milestone
+        out["milestones_reached"] = outcomes["milestones"].double().mean(0).tolist()
+    return out

@@ -31,7 +31,7 @@ import numpy as np
 
 from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.metrics import norm_scores
-from torchrl_sherpa.screening import final_table, lever_table, runs_in_progress
+from torchrl_sherpa.screening import final_table, lever_table, milestone_table, runs_in_progress
 from torchrl_sherpa.training.labels import DEFAULT_SEGMENTS, parse_method_label, split_segments
 from torchrl_sherpa.training.methods import get_method
 from torchrl_sherpa.training.rundir import RunDir
@@ -378,7 +378,7 @@ def write_report(
     tables = {"table_i": table_i(cells, variant)}
     for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
                     ("heuristic_variants", _variant_table(cells)), ("levers", lever_table(cells, variant)),
-                    ("final", final_table(cells))):
+                    ("final", final_table(cells)), ("milestones", milestone_table(cells))):
         if t is not None:
             tables[name] = t
     figures: list[Path] = []
@@ -400,6 +400,8 @@ def write_report(
                   "final actor and heuristic on the same eval_run episodes)",
         "final": "Final actor vs its heuristic on the same episodes (every run with an `eval_run ... heuristic=true`; "
                  "exact McNemar p per seed)",
+        "milestones": "Where episodes stall: the share of the final evaluation's episodes in which each of the "
+                      "heuristic's milestone conditions held, actor / heuristic on the same episodes (mean over seeds)",
     }
     seeds = [len(c.runs) for c in cells.values()]
     md = [f"# Results from `{root}`\n",

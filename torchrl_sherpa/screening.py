@@ -23,7 +23,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["final_eval", "final_table", "first_reach", "lever_table", "runs_in_progress"]
+__all__ = ["final_eval", "final_table", "first_reach", "lever_table", "milestone_table", "runs_in_progress"]
 
 _EVAL = re.compile(r"^eval_(?P<frames>[0-9]+)frames_(?P<episodes>[0-9]+)ep_seed(?P<seed>[0-9]+)\.json$")
 
@@ -125,6 +125,39 @@ def final_table(cells: dict[tuple[str, str, str], Any]):
             _mean([r.get("total_frames") for r in cell.runs], 0),
         ])
     return (FINAL_HEADER, rows) if rows else None
+
+
+MILESTONE_HEADER = ["task", "label", "heuristic", "seeds", "success % (actor / heuristic)",
+                    "milestones reached, % of episodes (actor / heuristic)"]
+
+
+def milestone_table(cells: dict[tuple[str, str, str], Any]):
+    """``(header, rows)``: where the final evaluation's episodes stall. For every (task, label,
+    heuristic) whose final ``eval_run`` checked the heuristic's milestone conditions, the share of
+    episodes in which each milestone held, the actor's beside the heuristic's on the same
+    episodes (mean over seeds); ``None`` if no run has them.
+
+    Examples:
+        >>> class Cell: runs = []
+        >>> milestone_table({("FetchStack-v0", "sherpa", "superior"): Cell()}) is None
+        True
+    """
+    rows = []
+    for (task, lab, var), cell in sorted(cells.items()):
+        evals = [e for e in (final_eval(r) for r in cell.runs) if e and e.get("milestones_reached") is not None]
+        if not evals:
+            continue
+        names = evals[0].get("milestone_names") or [f"C{k + 1}" for k in range(len(evals[0]["milestones_reached"]))]
+        actor = np.mean([e["milestones_reached"] for e in evals], 0) * 100
+        heur = [e["heuristic"].get("milestones_reached") for e in evals if "heuristic" in e]
+        heur = np.mean(heur, 0) * 100 if heur and all(h is not None for h in heur) else None
+        parts = [f"{n} {a:.0f}" + ("" if heur is None else f"/{h:.0f}") for n, a, h in
+                 zip(names, actor, heur if heur is not None else actor)]
+        success = _mean([e["success"] for e in evals], 1, 100.0)
+        if all("heuristic" in e for e in evals):
+            success += " / " + _mean([e["heuristic"]["success"] for e in evals], 1, 100.0)
+        rows.append([task, lab, var, str(len(evals)), success, " · ".join(parts)])
+    return (MILESTONE_HEADER, rows) if rows else None
 
 
 def runs_in_progress(root: str | Path) -> list[list[str]]:

@@ -177,6 +177,8 @@ class EvalHook:
 
     Registered at ``post_steps_log``. Keeps the curve ``[(frames, success), ...]``, logs
     ``eval/success`` at the exact frame count, and shows the latest value on the Trainer's bar.
+    With ``milestones`` (the run's heuristic), it also logs ``eval/milestone/<name>``: the share
+    of the actor's episodes in which each of its milestone conditions held.
     With ``stop_at`` set, the first evaluation whose success is ``>= stop_at`` asks the Trainer to
     stop (``Trainer.request_stop``) and records its frame count in ``stopped_at``. Plays through
     :func:`~torchrl_sherpa.training.evaluation.evaluate`.
@@ -196,6 +198,7 @@ class EvalHook:
         max_steps: int,
         logger=None,
         stop_at: float | None = None,
+        milestones=None,
     ) -> None:
         if every_frames < 1 or episodes < 1:
             raise ValueError("eval.every_frames and eval.episodes must be >= 1.")
@@ -214,16 +217,21 @@ class EvalHook:
         self.stop_at = None if stop_at is None else float(stop_at)
         self.stopped_at: int | None = None  # frames of the evaluation that reached stop_at
         self.loads: list[float] = []  # the 1-minute load average at each evaluation
+        self.milestones = milestones
 
     def evaluate(self, frames: int) -> float:
         t0 = time.perf_counter()
-        success = evaluate(self.env, self.actor, self.episodes, self.max_steps, ExplorationType.DETERMINISTIC).success
+        played = evaluate(self.env, self.actor, self.episodes, self.max_steps, ExplorationType.DETERMINISTIC,
+                          milestones=self.milestones)
+        success = played.success
         self.seconds += time.perf_counter() - t0
         self.curve.append((int(frames), success))
         if hasattr(os, "getloadavg"):  # how many processes shared the cores: the wall time's context
             self.loads.append(round(os.getloadavg()[0], 2))
         if self.logger is not None:
             self.logger.log_scalar("eval/success", success, step=int(frames))
+            for name, share in zip(getattr(self.milestones, "condition_names", ()), played.milestones_reached or ()):
+                self.logger.log_scalar(f"eval/milestone/{name}", share, step=int(frames))
         trainer = self.trainer
         if trainer is not None and getattr(trainer, "progress_bar", False):
             # the Trainer has no public setter for its bar text; this is the entry _log fills

@@ -103,11 +103,11 @@ def evaluate_heuristic(
     try:
         n = math.ceil(episodes / num_envs) * num_envs
         played = evaluate(env, heuristic, n, task_spec(task).max_episode_steps, ExplorationType.RANDOM,
-                          1.0 if outcomes_gamma is None else outcomes_gamma)
+                          1.0 if outcomes_gamma is None else outcomes_gamma, milestones=heuristic)
     finally:
         env.close()
     return {"task": task, "variant": heuristic_id(variant, source), "source": source, "seed": seed,
-            **played.to_dict(outcomes=outcomes_gamma is not None)}
+            "milestone_names": list(heuristic.condition_names), **played.to_dict(outcomes=outcomes_gamma is not None)}
 
 
 def heuristic_cache_key(task: str, variant: str, source: str | None, seed: int, episodes: int, num_envs: int,
@@ -120,9 +120,11 @@ def heuristic_cache_key(task: str, variant: str, source: str | None, seed: int, 
         >>> heuristic_cache_key("FetchReach-v4", "superior", None, 0, 500, 10, 0.95)[:47]
         'FetchReach-v4_superior_seed0_500ep_10envs_g0.95'
     """
-    # the heuristic's own file (a user's, or a built-in one) and every file of the built-in package
+    # the heuristic's own file (a user's, or a built-in one), every file of the built-in package
+    # and the evaluation's (what an episode's outcomes hold)
     files = [Path(inspect.getfile(type(build_heuristic(task, variant, source, seed=seed))))]
     files += sorted(Path(inspect.getfile(build_heuristic)).parent.glob("*.py"))
+    files.append(Path(inspect.getfile(evaluate)))
     code = b"".join(f.read_bytes() for f in files)
     versions = []
     for pkg in ("torchrl_sherpa", "torch", "torchrl", "gymnasium", "gymnasium-robotics", "mujoco", "panda-gym", "pybullet"):
@@ -183,8 +185,10 @@ def evaluate_run(
 
     Returns:
         A dict: ``task``, ``method``, ``run``, ``checkpoint``, ``frames``, ``episodes``, ``seed``,
-        ``success``, ``ci95`` (and ``heuristic``: :func:`evaluate_heuristic`'s dict; ``outcomes``;
-        ``paired``).
+        ``success``, ``ci95``, ``milestone_names`` and ``milestones_reached`` (the share of the
+        actor's episodes in which each of the run heuristic's milestone conditions held: where
+        the episodes that fail stall), and ``heuristic``: :func:`evaluate_heuristic`'s dict, with
+        its own ``milestones_reached``; ``outcomes``; ``paired``).
 
     Examples:
         >>> r = evaluate_run("runs/FetchReach-v4/sherpa/superior/seed0", episodes=20)  # doctest: +SKIP
@@ -198,14 +202,18 @@ def evaluate_run(
     path = _checkpoint(rundir, checkpoint)
     gamma = float(cfg.optim.gamma) if gamma is None else float(gamma)
     n = math.ceil(episodes / num_envs) * num_envs
+    # the run's heuristic's milestones, checked on the actor's episodes: where they stall
+    milestones = build_heuristic(task, cfg.heuristic.variant, cfg.heuristic.get("source"), seed=seed)
     env = make_env(task, num_envs=num_envs, seed=seed, device=device)
     try:
         actor, frames = load_actor(rundir.path, env, device=device, checkpoint=path)
-        played = evaluate(env, actor, n, task_spec(task).max_episode_steps, ExplorationType.DETERMINISTIC, gamma)
+        played = evaluate(env, actor, n, task_spec(task).max_episode_steps, ExplorationType.DETERMINISTIC, gamma,
+                          milestones=milestones.to(device))
     finally:
         env.close()
     result = {"task": task, "method": cfg.method, "run": str(rundir.path), "checkpoint": str(path),
-              "frames": frames, "seed": seed, **played.to_dict(outcomes=outcomes)}
+              "frames": frames, "seed": seed, "milestone_names": list(milestones.condition_names),
+              **played.to_dict(outcomes=outcomes)}
     if heuristic:
         h = _cached_heuristic(heuristic_cache, task, cfg, n, seed, num_envs, gamma)
         a_wins = played.outcomes["success"].tolist()

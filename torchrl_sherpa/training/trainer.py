@@ -190,7 +190,7 @@ def build_run(
     # once per gradient step (the Trainer's TargetNetUpdaterHook would step once per batch)
     trainer.register_op("post_optim", target_updater.step)
     eval_hook = EvalHook(eval_env, parts.actor, cfg.eval.every_frames, cfg.eval.episodes, max_steps, logger,
-                         stop_at=cfg.eval.stop_at_success)
+                         stop_at=cfg.eval.stop_at_success, milestones=heuristic)
     eval_hook.register(trainer)
     if logger is not None:
         TrainMetrics(logger, stepper, parts.replay, cfg.logger.log_interval).register(trainer)
