@@ -43,6 +43,28 @@ def test_inferior_is_clearly_worse(task):
 
 
 @pytest.mark.parametrize("task", sorted(HEURISTICS))
+def test_every_episode_the_heuristic_solves_reached_its_last_milestone(task):
+    """The last milestone C_K is the task's success: an episode that succeeds reached it (else
+    +PR never pays it, and the stall table of an eval reads 0% where the task is solved).
+    PandaStack's "stacked" once tested each block within 4 cm while the env ends the episode at
+    its own looser joint test: it held in none of the heuristic's successes."""
+    from torchrl.envs.utils import ExplorationType
+
+    from torchrl_sherpa.envs import task_spec
+    from torchrl_sherpa.evaluation import evaluate
+    from torchrl_sherpa.heuristics import build_heuristic
+
+    h = build_heuristic(task, "superior", None, seed=0)
+    env = make_env(task, num_envs=10, seed=0)
+    try:
+        out = evaluate(env, h, 10, task_spec(task).max_episode_steps, ExplorationType.RANDOM, milestones=h).outcomes
+    finally:
+        env.close()
+    assert int(out["success"].sum()) >= 5, task  # enough solved episodes to test
+    assert bool(out["milestones"][out["success"], -1].all()), (task, out["milestones"].double().mean(0).tolist())
+
+
+@pytest.mark.parametrize("task", sorted(HEURISTICS))
 def test_batched_any_shape_and_bounds(task):
     h = make_heuristic(task)
     env = make_env(task)

@@ -287,11 +287,15 @@ class StackHeuristic(RuleHeuristic):
     """Stack two blocks: place block 1 on its goal, release and rise, then block 2 on top.
 
     Condition set: ``C_1`` block 1 grasped, ``C_2`` block 1 placed (and released), ``C_3`` block 2
-    grasped, ``C_4`` both blocks at their goals.
+    grasped, ``C_4`` stacked: the env's own success test (panda-gym's Stack: the norm of both
+    blocks' offsets from their goals, one 6-vector, under ``success_tol`` = its 0.1 m threshold).
+    The env ends the episode the step that holds, so a stricter test of each block would never be
+    reached (it was ``goal_tol`` per block, and ``C_4`` held in 0% of the heuristic's 79% successes).
 
     Args:
         obj1_slice, obj2_slice: block positions in the observation (panda-gym: 7:10 and 19:22).
         place_tol: how close block 1 must be to its goal before the gripper lets go.
+        success_tol: ``C_4``'s threshold on the joint offset; ``None``: each block within ``goal_tol``.
 
     Examples:
         >>> StackHeuristic().num_conditions
@@ -315,6 +319,7 @@ class StackHeuristic(RuleHeuristic):
         max_speed: float = 1.0,
         place_tol: float = 0.015,
         goal_tol: float = 0.04,
+        success_tol: float | None = 0.1,
         **kwargs,
     ) -> None:
         super().__init__(**kwargs)
@@ -322,7 +327,7 @@ class StackHeuristic(RuleHeuristic):
         self.obj1_slice, self.obj2_slice = obj1_slice, obj2_slice
         self.kw = dict(block=block, hover=hover, align_tol=align_tol, grasp_tol=grasp_tol, gain=gain, max_speed=max_speed)
         self.max_speed = max_speed
-        self.place_tol, self.goal_tol = place_tol, goal_tol
+        self.place_tol, self.goal_tol, self.success_tol = place_tol, goal_tol, success_tol
 
     def _step(self, observation, goal):
         ee, width = C.cols(observation, *self.ee_slice), width_of(observation, self.width_slice)
@@ -336,7 +341,11 @@ class StackHeuristic(RuleHeuristic):
         stage2 = released | c2["grasped"]
         move = C.where(stage2, m2, m1)
         grip = torch.where(stage2, gr2, gr1)
-        stacked = (C.norm(C.sub(o1, g1)) < self.goal_tol) & (C.norm(C.sub(o2, g2)) < self.goal_tol)
+        d1, d2 = C.norm(C.sub(o1, g1)), C.norm(C.sub(o2, g2))
+        if self.success_tol is None:
+            stacked = (d1 < self.goal_tol) & (d2 < self.goal_tol)
+        else:  # |(o1 - g1, o2 - g2)| < tol, the env's test
+            stacked = (d1 * d1 + d2 * d2).sqrt() < self.success_tol
         return [*move, grip], C.exclusive_parts([c1["grasped"], released, c2["grasped"] & released, stacked])
 
 
