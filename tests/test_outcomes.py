@@ -11,6 +11,7 @@ from torchrl_sherpa.training.evaluation import (
     evaluate,
     evaluate_outcomes,
     evaluate_success,
+    milestone_checks,
     summarize_outcomes,
 )
 
@@ -105,6 +106,19 @@ def test_milestones_are_checked_on_the_states_each_first_episode_reached():
     assert played.milestones_reached == shares and played.to_dict()["milestones_reached"] == shares
     plain = evaluate(make_mock_env((6,), max_steps=15), reach_first(4), 6, 15)
     assert plain.milestones_reached is None and "milestones_reached" not in plain.to_dict()
+
+
+class _NoConditionSet(_TwoMilestones):
+    condition_names = ()
+
+
+def test_a_heuristic_without_a_condition_set_is_played_with_no_milestones():
+    # a user heuristic may be any TensorDict module: no conditions(), or an empty condition set
+    assert milestone_checks(reach_first(2)) is None and milestone_checks(_NoConditionSet()) is None
+    assert milestone_checks(_TwoMilestones()) is not None
+    for h in (reach_first(2), _NoConditionSet()):
+        played = evaluate(make_mock_env((2,), max_steps=5), reach_first(2), 2, 5, milestones=h)
+        assert played.milestones_reached is None and "milestones" not in played.outcomes.keys()
 
 
 def test_outcomes_refuse_a_discount_outside_0_1():

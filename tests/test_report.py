@@ -139,6 +139,18 @@ def test_milestone_table_shows_where_the_actor_and_the_heuristic_stall(tmp_path)
     assert row["seeds"] == "2" and row["success % (actor / heuristic)"] == "0.0 ± 0.0 / 75.0 ± 7.1"
     assert row["milestones reached, % of episodes (actor / heuristic)"] == (
         "block1_grasped 40/100 · block1_placed 10/90 · block2_grasped 0/85 · stacked 0/75")
+    # a third seed evaluated with another condition set (an older file) is left out, not averaged
+    _write(tmp_path, {**_summary("FetchStack-v0", "sherpa", 2, [0.0, 0.0, 0.0]), "total_frames": 100})
+    (tmp_path / "FetchStack-v0/sherpa/superior/seed2/eval_100frames_500ep_seed0.json").write_text(json.dumps(
+        {"success": 0.0, "episodes": 500, "milestone_names": names[:3], "milestones_reached": [1.0, 1.0, 1.0]}))
+    header, rows = milestone_table(collect(load_summaries(tmp_path)))
+    assert rows[0][3] == "2" and rows[0][-1].startswith("block1_grasped 40/100")
+    # a seed without the heuristic's side: the actor's shares only, for every seed alike
+    (tmp_path / "FetchStack-v0/sherpa/superior/seed2/eval_100frames_500ep_seed0.json").write_text(json.dumps(
+        {"success": 0.0, "episodes": 500, "milestone_names": names, "milestones_reached": [0.1, 0.0, 0.0, 0.0]}))
+    header, rows = milestone_table(collect(load_summaries(tmp_path)))
+    assert rows[0][3] == "3" and rows[0][4] == "0.0 ± 0.0"
+    assert rows[0][-1] == "block1_grasped 30 · block1_placed 7 · block2_grasped 0 · stacked 0"
 
 
 def test_final_table_pairs_each_actor_with_its_heuristic_and_counts_seeds_significantly_above(tmp_path):

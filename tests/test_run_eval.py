@@ -127,3 +127,37 @@ def test_eval_run_cli_writes_json(tiny_sweep, tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={tmp_path}"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "no config.yaml" in proc.stderr
+
+
+PLAIN = '''
+import torch
+from tensordict.nn import TensorDictModuleBase
+
+
+class Plain(TensorDictModuleBase):
+    """A user heuristic with no condition set: any TensorDict module that acts."""
+
+    def __init__(self):
+        super().__init__()
+        self.in_keys, self.out_keys = ["observation", "desired_goal"], ["action"]
+
+    def forward(self, td):
+        obs, goal = td.get("observation"), td.get("desired_goal")
+        move = (10 * (goal - obs[..., :3])).clamp(-1, 1)
+        td.set("action", torch.cat([move, torch.zeros_like(move[..., :1])], -1))
+        return td
+'''
+
+
+def test_a_user_heuristic_without_conditions_trains_and_evaluates_and_a_vanished_one_still_lets_the_actor_play(tmp_path):
+    src = tmp_path / "plain.py"
+    src.write_text(PLAIN)
+    run = tmp_path / "run"
+    train(cfg_with(*TINY, f"heuristic.source={src}:Plain"), run)  # in-run evaluations check no milestones
+    assert not list(run.rglob("eval/milestone/*.csv"))
+    r = evaluate_run(run, episodes=2, num_envs=2, heuristic=True)
+    assert r["milestone_names"] == [] and "milestones_reached" not in r and r["heuristic"]["milestone_names"] == []
+    src.unlink()  # the user's file is gone: the actor is still evaluated, its milestones are not
+    with pytest.warns(UserWarning, match="milestones are not checked"):
+        r = evaluate_run(run, episodes=2, num_envs=2)
+    assert r["episodes"] == 2 and r["milestone_names"] == []

@@ -19,6 +19,7 @@ __all__ = [
     "episode_outcomes",
     "episode_successes",
     "evaluate_outcomes",
+    "milestone_checks",
     "evaluate_success",
     "summarize_outcomes",
 ]
@@ -116,6 +117,22 @@ def _check_gamma(gamma) -> None:
         raise ValueError(f"gamma must be a number in [0, 1], got {gamma!r}.")
 
 
+def milestone_checks(heuristic):
+    """``heuristic`` if its milestone conditions can be checked on any policy's episodes (it has
+    ``conditions``, ``observation_key``, ``goal_key`` and at least one of ``condition_names``),
+    else ``None`` (a user heuristic may be any TensorDict module, with no condition set).
+
+    Examples:
+        >>> from torchrl_sherpa.heuristics import make_heuristic
+        >>> milestone_checks(make_heuristic("FetchPush-v4")).condition_names[-1], milestone_checks(object())
+        ('block_at_goal', None)
+    """
+    needs = ("conditions", "observation_key", "goal_key")
+    if not all(hasattr(heuristic, k) for k in needs) or not len(getattr(heuristic, "condition_names", ()) or ()):
+        return None
+    return heuristic
+
+
 def episode_outcomes(rollout: TensorDictBase, gamma: float, milestones=None) -> TensorDict:
     """How the first episode of each env in a ``[num_envs, T]`` rollout went.
 
@@ -134,9 +151,11 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float, milestones=None) -> 
         steps until ``is_success`` first held within the episode, ``-1`` if it never did); when the policy is a
         heuristic that writes ``"heuristic_phase"``, ``last_phase`` (its phase on the last step);
         and with ``milestones`` (a :class:`~torchrl_sherpa.heuristics.Heuristic`, of any policy's
-        episodes), ``milestones`` (bool ``[num_envs, K]``: whether its milestone condition C_k held
-        on a state the episode reached, ``C_k`` of each step's next observation, as the phase
-        rewards test it).
+        episodes; see :func:`milestone_checks`), ``milestones`` (bool ``[num_envs, K]``: whether its
+        milestone condition C_k held on a state the episode reached, ``C_k`` of each step's next
+        observation, as the phase rewards test it). The C_k are mutually exclusive (the latest
+        stage that holds wins), so a milestone passed on the way to a later one within one step
+        does not show: the shares need not fall from one milestone to the next.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -175,6 +194,7 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float, milestones=None) -> 
     phase = rollout.get("heuristic_phase", None)
     if phase is not None:  # the heuristic's condition phase on the episode's last step
         extra["last_phase"] = phase.reshape(*batch).gather(-1, last.unsqueeze(-1)).squeeze(-1)
+    milestones = milestone_checks(milestones)
     if milestones is not None:
         held = milestones.conditions(rollout.get(("next", milestones.observation_key)),
                                      rollout.get(("next", milestones.goal_key))).bool()

@@ -401,7 +401,8 @@ def write_report(
         "final": "Final actor vs its heuristic on the same episodes (every run with an `eval_run ... heuristic=true`; "
                  "exact McNemar p per seed)",
         "milestones": "Where episodes stall: the share of the final evaluation's episodes in which each of the "
-                      "heuristic's milestone conditions held, actor / heuristic on the same episodes (mean over seeds)",
+                      "heuristic's milestone conditions held, actor / heuristic on the same episodes (mean over seeds; "
+                      "the conditions are mutually exclusive, so a later one can hide an earlier one)",
     }
     seeds = [len(c.runs) for c in cells.values()]
     md = [f"# Results from `{root}`\n",

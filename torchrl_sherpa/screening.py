@@ -135,7 +135,10 @@ def milestone_table(cells: dict[tuple[str, str, str], Any]):
     """``(header, rows)``: where the final evaluation's episodes stall. For every (task, label,
     heuristic) whose final ``eval_run`` checked the heuristic's milestone conditions, the share of
     episodes in which each milestone held, the actor's beside the heuristic's on the same
-    episodes (mean over seeds); ``None`` if no run has them.
+    episodes (mean over seeds); ``None`` if no run has them. Seeds whose evaluation checked
+    another condition set than the first's (an older file) are left out; the heuristic's side is
+    shown only when every seed's evaluation has it. The conditions are mutually exclusive, so
+    the shares need not fall from one milestone to the next (:func:`~torchrl_sherpa.evaluation.episode_outcomes`).
 
     Examples:
         >>> class Cell: runs = []
@@ -144,17 +147,18 @@ def milestone_table(cells: dict[tuple[str, str, str], Any]):
     """
     rows = []
     for (task, lab, var), cell in sorted(cells.items()):
-        evals = [e for e in (final_eval(r) for r in cell.runs) if e and e.get("milestones_reached") is not None]
+        evals = [e for e in (final_eval(r) for r in cell.runs) if e and e.get("milestones_reached")]
         if not evals:
             continue
-        names = evals[0].get("milestone_names") or [f"C{k + 1}" for k in range(len(evals[0]["milestones_reached"]))]
+        k = len(evals[0]["milestones_reached"])
+        names = evals[0].get("milestone_names") or [f"C{i + 1}" for i in range(k)]
+        evals = [e for e in evals if len(e["milestones_reached"]) == k and (e.get("milestone_names") or names) == names]
         actor = np.mean([e["milestones_reached"] for e in evals], 0) * 100
-        heur = [e["heuristic"].get("milestones_reached") for e in evals if "heuristic" in e]
-        heur = np.mean(heur, 0) * 100 if heur and all(h is not None for h in heur) else None
-        parts = [f"{n} {a:.0f}" + ("" if heur is None else f"/{h:.0f}") for n, a, h in
-                 zip(names, actor, heur if heur is not None else actor)]
+        paired = all(len((e.get("heuristic") or {}).get("milestones_reached") or ()) == k for e in evals)
+        heur = np.mean([e["heuristic"]["milestones_reached"] for e in evals], 0) * 100 if paired else actor
+        parts = [f"{n} {a:.0f}" + (f"/{h:.0f}" if paired else "") for n, a, h in zip(names, actor, heur)]
         success = _mean([e["success"] for e in evals], 1, 100.0)
-        if all("heuristic" in e for e in evals):
+        if paired:
             success += " / " + _mean([e["heuristic"]["success"] for e in evals], 1, 100.0)
         rows.append([task, lab, var, str(len(evals)), success, " · ".join(parts)])
     return (MILESTONE_HEADER, rows) if rows else None

@@ -110,7 +110,7 @@ CARDS: dict[str, Card] = {
         "Stack two 4 cm blocks: block 1 on its target on the table, block 2 on top of it.",
         {**_PANDA_OBJ, "observation[..., 19:22]": "block 2 position"},
         "desired_goal[..., 0:3]: block 1's target; desired_goal[..., 3:6]: block 2's target", _PANDA_ACTION4,
-        "both blocks within 5 cm of their targets (the episode ends on success)",
+        "the norm of both blocks' offsets from their targets, one 6-vector, under 0.1 m (the episode ends on success)",
         ("block1_grasped", "block1_placed", "block2_grasped", "stacked")),
     "FetchStack-v0": Card(
         "Stack block B on block A: A to its target on the table, then B onto A.", _LH,

@@ -25,7 +25,7 @@ from torchrl.trainers import DefaultOptimizationStepper, Trainer
 from torchrl_sherpa.relay import HEURISTIC
 from torchrl_sherpa.training.compiling import compiled_loss, update_function, with_autocast
 from torchrl_sherpa.training.config import check_stop_at
-from torchrl_sherpa.training.evaluation import evaluate
+from torchrl_sherpa.training.evaluation import evaluate, milestone_checks
 
 __all__ = [
     "CheckpointHook", "EvalHook", "GracefulStop", "GuardedOptimizationStepper", "HeuristicCheck", "NonFiniteLossError", "ScheduleStep",
@@ -217,7 +217,7 @@ class EvalHook:
         self.stop_at = None if stop_at is None else float(stop_at)
         self.stopped_at: int | None = None  # frames of the evaluation that reached stop_at
         self.loads: list[float] = []  # the 1-minute load average at each evaluation
-        self.milestones = milestones
+        self.milestones = milestone_checks(milestones)
 
     def evaluate(self, frames: int) -> float:
         t0 = time.perf_counter()

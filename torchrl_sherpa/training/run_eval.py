@@ -22,13 +22,14 @@ import inspect
 import json
 import math
 import os
+import warnings
 from pathlib import Path
 
 from torchrl.envs.utils import ExplorationType
 
 from torchrl_sherpa.checkpoint import load_checkpoint
 from torchrl_sherpa.envs import make_env, task_spec
-from torchrl_sherpa.evaluation import evaluate
+from torchrl_sherpa.evaluation import evaluate, milestone_checks
 from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.metrics import mcnemar_exact
 from torchrl_sherpa.training.labels import heuristic_id
@@ -103,11 +104,11 @@ def evaluate_heuristic(
     try:
         n = math.ceil(episodes / num_envs) * num_envs
         played = evaluate(env, heuristic, n, task_spec(task).max_episode_steps, ExplorationType.RANDOM,
-                          1.0 if outcomes_gamma is None else outcomes_gamma, milestones=heuristic)
+                          1.0 if outcomes_gamma is None else outcomes_gamma, milestones=milestone_checks(heuristic))
     finally:
         env.close()
     return {"task": task, "variant": heuristic_id(variant, source), "source": source, "seed": seed,
-            "milestone_names": list(heuristic.condition_names), **played.to_dict(outcomes=outcomes_gamma is not None)}
+            "milestone_names": _names(heuristic), **played.to_dict(outcomes=outcomes_gamma is not None)}
 
 
 def heuristic_cache_key(task: str, variant: str, source: str | None, seed: int, episodes: int, num_envs: int,
@@ -134,6 +135,22 @@ def heuristic_cache_key(task: str, variant: str, source: str | None, seed: int, 
             pass
     digest = hashlib.sha1(code + ";".join(versions).encode()).hexdigest()[:16]
     return f"{task}_{heuristic_id(variant, source)}_seed{seed}_{episodes}ep_{num_envs}envs_g{gamma:g}_{digest}.json"
+
+
+def _names(heuristic) -> list[str]:
+    checks = milestone_checks(heuristic)
+    return [] if checks is None else list(checks.condition_names)
+
+
+def _milestones_of(cfg, seed: int):
+    """The run's heuristic, to check its milestones on the actor's episodes (where they stall), or
+    ``None``: it has no condition set, or a user heuristic's file no longer loads (the actor is
+    still evaluated; a warning says why its milestones are not)."""
+    try:
+        return milestone_checks(build_heuristic(cfg.env.task, cfg.heuristic.variant, cfg.heuristic.get("source"), seed=seed))
+    except (OSError, ImportError, ValueError) as err:  # HeuristicValidationError is a ValueError
+        warnings.warn(f"the run's heuristic does not load ({err}); its milestones are not checked.", stacklevel=2)
+        return None
 
 
 def _cached_heuristic(cache: str | os.PathLike | None, task: str, cfg, n: int, seed: int, num_envs: int,
@@ -185,10 +202,11 @@ def evaluate_run(
 
     Returns:
         A dict: ``task``, ``method``, ``run``, ``checkpoint``, ``frames``, ``episodes``, ``seed``,
-        ``success``, ``ci95``, ``milestone_names`` and ``milestones_reached`` (the share of the
-        actor's episodes in which each of the run heuristic's milestone conditions held: where
-        the episodes that fail stall), and ``heuristic``: :func:`evaluate_heuristic`'s dict, with
-        its own ``milestones_reached``; ``outcomes``; ``paired``).
+        ``success``, ``ci95``, ``milestone_names`` (empty when the run's heuristic has no condition
+        set) and ``milestones_reached`` (the share of the actor's episodes in which each of the run
+        heuristic's milestone conditions held: where the episodes that fail stall; absent with no
+        names); with ``heuristic``, ``"heuristic"`` (:func:`evaluate_heuristic`'s dict, with its own
+        ``milestones_reached``) and ``"paired"``; with ``outcomes``, ``"outcomes"``.
 
     Examples:
         >>> r = evaluate_run("runs/FetchReach-v4/sherpa/superior/seed0", episodes=20)  # doctest: +SKIP
@@ -202,17 +220,16 @@ def evaluate_run(
     path = _checkpoint(rundir, checkpoint)
     gamma = float(cfg.optim.gamma) if gamma is None else float(gamma)
     n = math.ceil(episodes / num_envs) * num_envs
-    # the run's heuristic's milestones, checked on the actor's episodes: where they stall
-    milestones = build_heuristic(task, cfg.heuristic.variant, cfg.heuristic.get("source"), seed=seed)
+    milestones = _milestones_of(cfg, seed)
     env = make_env(task, num_envs=num_envs, seed=seed, device=device)
     try:
         actor, frames = load_actor(rundir.path, env, device=device, checkpoint=path)
         played = evaluate(env, actor, n, task_spec(task).max_episode_steps, ExplorationType.DETERMINISTIC, gamma,
-                          milestones=milestones.to(device))
+                          milestones=None if milestones is None else milestones.to(device))
     finally:
         env.close()
     result = {"task": task, "method": cfg.method, "run": str(rundir.path), "checkpoint": str(path),
-              "frames": frames, "seed": seed, "milestone_names": list(milestones.condition_names),
+              "frames": frames, "seed": seed, "milestone_names": _names(milestones),
               **played.to_dict(outcomes=outcomes)}
     if heuristic:
         h = _cached_heuristic(heuristic_cache, task, cfg, n, seed, num_envs, gamma)
