@@ -19,8 +19,8 @@ __all__ = [
     "episode_outcomes",
     "episode_successes",
     "evaluate_outcomes",
-    "milestone_checks",
     "evaluate_success",
+    "milestone_checks",
     "summarize_outcomes",
 ]
 
