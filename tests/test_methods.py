@@ -186,6 +186,55 @@ def test_rlingua_imitation_gradient_comes_only_from_heuristic_rows(actor_factory
     assert term.item() == pytest.approx(2.0 * (mu - td["action"][:3]).pow(2).sum(-1).mean().item(), rel=1e-5)
 
 
+def test_q_filter_keeps_only_heuristic_rows_the_critics_value_at_least_as_the_actors_action():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    env = make_env("FetchReach-v4", seed=0)
+    torch.manual_seed(0)
+    actor = make_sac_actor(env, (32,))
+    base = make_sac_loss(actor, make_qvalue(env, (32,)))
+    td = env.rollout(8)
+    env.close()
+    td["relay_source"] = torch.tensor([HEURISTIC] * 6 + [ACTOR] * 2).unsqueeze(-1)
+    # critics that grow with the first action component only: Q = 32 * (a_0 + 2), both alike
+    p = base.qvalue_network_params
+    act0 = p["module", "0", "weight"].shape[-1] - 4  # the critic's input is (obs ⊕ goal, action)
+    with torch.no_grad():
+        p["module", "0", "weight"].zero_()
+        p["module", "0", "weight"][..., act0] = 1.0
+        p["module", "0", "bias"].fill_(2.0)
+        p["module", "2", "weight"].fill_(1.0)
+        p["module", "2", "bias"].zero_()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        mu = actor(td.select(*actor.in_keys).clone())["action"]
+    td["action"][:6, 0] = mu[:6, 0] + torch.tensor([0.1, -0.1, 0.2, -0.2, 0.3, -0.3])  # 3 better, 3 worse
+    plain = ImitationRegularizedLoss(base, actor, weight=2.0)
+    filtered = ImitationRegularizedLoss(base, actor, weight=2.0, q_filter=True)
+    err = (mu[:6] - td["action"][:6]).pow(2).sum(-1)
+    keep = torch.tensor([1.0, 0, 1, 0, 1, 0])
+    term, frac = filtered.imitation_loss(td)
+    assert frac.item() == pytest.approx(3 / 8)  # of the batch: the three heuristic rows that pass
+    assert term.item() == pytest.approx(2.0 * (err * keep).sum().item() / 6, rel=1e-5)
+    assert plain.imitation_loss(td)[0].item() == pytest.approx(2.0 * err.mean().item(), rel=1e-5)
+    # the filter asks no gradient of the critics, and the actor's still flows through kept rows
+    term.backward()
+    assert all(g is None for g in (base.qvalue_network_params["module", "0", "weight"].grad,))
+    assert any(q.grad is not None and q.grad.abs().sum() > 0 for q in actor.parameters())
+
+
+def test_sherpa_with_q_filtered_imitation_trains_and_is_refused_where_it_has_no_meaning(tmp_path):
+    summary = train(cfg_with(*TINY, "+preset=qbc"), tmp_path / "qbc")
+    assert summary["label"] == "sherpa@qbc" and summary["updates"] > 0
+    run = build_run(cfg_with(*TINY, "+preset=qbc"), tmp_path / "built")
+    loss = run.extras["parts"].loss
+    assert isinstance(loss, ImitationRegularizedLoss) and loss.q_filter and loss.weight == 1.0
+    for bad, match in ((["method=rlingua", "bc.weight=1"], "its own imitation term"),
+                       (["method=sac_her", "bc.weight=1"], "no such split"),
+                       (["bc.weight=1", "her.split_relabel=all"], "hindsight goals")):
+        with pytest.raises(ValueError, match=match):
+            validate_config(cfg_with(*TINY, *bad))
+
+
 def test_rlingua_loss_trains_the_optimised_actor(tmp_path):
     run = build_run(cfg_with(*TINY, "method=rlingua"), tmp_path)
     parts = run.extras["parts"]

@@ -1,4 +1,4 @@
-"""Loss modules around TorchRL's: RLingua's imitation-regularised actor loss."""
+"""Loss modules around TorchRL's: RLingua's imitation-regularised actor loss (optionally Q-filtered)."""
 
 from __future__ import annotations
 
@@ -28,11 +28,19 @@ class ImitationRegularizedLoss(LossModule):
     towards the controller (Chen et al., RA-L 2024); its paper's coefficient is not public, so
     ours is a documented default, not theirs.
 
+    With ``q_filter=True`` a heuristic row imitates only where the critics value its action at
+    least as high as the actor's own, ``min_k Q_k(s, a_i) >= min_k Q_k(s, μ_θ(s))`` (the current
+    critics, no gradient): the Q-filter of Nair et al. (ICRA 2018), so the actor is pulled to
+    the heuristic where that looks better and left free where it already does better (the
+    ``bc.*`` option of SHERPA, beyond the paper). ``imitation_fraction`` is then the share of
+    the batch that passed the filter.
+
     Args:
         loss: the wrapped :class:`~torchrl.objectives.LossModule` (its ``actor_network`` is
             the module whose parameters the optimiser updates).
         actor: the actor module (same parameters as ``loss.actor_network``).
         weight: the imitation coefficient.
+        q_filter: imitate only rows whose action the critics value at least as the actor's.
 
     Keyword Args:
         source_key, relabelled_key, action_key: tensordict keys.
@@ -55,6 +63,7 @@ class ImitationRegularizedLoss(LossModule):
         loss: LossModule,
         actor: TensorDictModuleBase,
         weight: float = 1.0,
+        q_filter: bool = False,
         *,
         source_key="relay_source",
         relabelled_key="her_relabelled",
@@ -67,6 +76,7 @@ class ImitationRegularizedLoss(LossModule):
         # the actor is already a submodule of ``loss``; keep a plain reference, not a second copy
         self.__dict__["_actor"] = actor
         self.weight = float(weight)
+        self.q_filter = bool(q_filter)
         self.source_key = source_key
         self.relabelled_key = relabelled_key
         self.action_key = action_key
@@ -92,19 +102,35 @@ class ImitationRegularizedLoss(LossModule):
             mask = mask & ~relabelled.reshape(relabelled.shape[0], -1)[:, 0].bool()
         return mask
 
+    @torch.no_grad()
+    def _min_q(self, tensordict: TensorDictBase, action: torch.Tensor) -> torch.Tensor:
+        """``min_k Q_k(s, action)`` over the loss's current critics, ``[B]``."""
+        loss = self.loss
+        net, params = loss.qvalue_network, loss.qvalue_network_params
+        td = tensordict.select(*net.in_keys, strict=False).copy()
+        td.set(self.action_key, action)
+        values = []
+        for k in range(params.batch_size[0]):
+            with params[k].to_module(net):
+                values.append(net(td.copy()).get("state_action_value").reshape(-1))
+        return torch.stack(values).min(0).values
+
     def imitation_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """The weighted term and the fraction of rows it used."""
         mask = self.imitation_mask(tensordict)
-        frac = mask.float().mean()
         if not bool(mask.any()):
-            return torch.zeros((), device=frac.device), frac
+            return torch.zeros((), device=mask.device), mask.float().mean()
         rows = tensordict[mask]
         target = rows.get(self.action_key).detach()
         td = rows.select(*self._actor.in_keys, strict=False)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             mu = self._actor(td).get(self.action_key)
-        err = (mu - target).pow(2).sum(-1).mean()
-        return self.weight * err, frac
+        err = (mu - target).pow(2).sum(-1)
+        if self.q_filter:  # imitate where the heuristic's action looks at least as good as the actor's
+            keep = (self._min_q(rows, target) >= self._min_q(rows, mu.detach())).to(err.dtype)
+            frac = keep.sum() / mask.numel()
+            return self.weight * (err * keep).sum() / mask.sum(), frac
+        return self.weight * err.mean(), mask.float().mean()
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         out = self.loss(tensordict)

@@ -29,7 +29,7 @@ from torchrl_sherpa.heuristics import make_heuristic
 from torchrl_sherpa.training.compiling import CompileConfig, check_compile
 from torchrl_sherpa.training.labels import register_resolvers
 from torchrl_sherpa.training.imitation import DemosConfig, ILConfig
-from torchrl_sherpa.training.levers import PRESET_DIR, check_levers, load_preset, preset_names
+from torchrl_sherpa.training.levers import PRESET_DIR, BCConfig, check_levers, load_preset, preset_names
 from torchrl_sherpa.training.methods import get_method, split_replay
 
 __all__ = [
@@ -220,6 +220,7 @@ class SherpaConfig:
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     relay: RelayConfig = field(default_factory=RelayConfig)
     value: ValueConfig = field(default_factory=ValueConfig)
+    bc: BCConfig = field(default_factory=BCConfig)  #: imitation of the heuristic's rows (beyond the paper)
     herpa: HerpaConfig = field(default_factory=HerpaConfig)
     rlingua: RLinguaConfig = field(default_factory=RLinguaConfig)
     her: HERConfig = field(default_factory=HERConfig)

@@ -14,6 +14,9 @@ field                            what it changes
 ``her.split_relabel``            ``off`` | ``actor`` | ``all``: hindsight future-goal copies of
                                  those rows stored beside them, keeping the exact split
                                  (:class:`~torchrl_sherpa.her.StoredFutureGoals`)
+``bc.weight``, ``bc.q_filter``   an imitation term on the heuristic's rows (RLingua's), kept
+                                 only where the critics value the heuristic's action at least as
+                                 the actor's (Q-filter, Nair et al. 2018); the paper has none
 ``network.critic_layer_norm``    LayerNorm after every hidden layer of the critics (RLPD)
 ``network.num_critics``          critics in the ensemble; above 2 the loss is TorchRL's
                                  ``REDQLoss``: the target takes the min over a random subset of
@@ -37,6 +40,7 @@ from __future__ import annotations
 
 import logging
 import statistics
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -51,7 +55,7 @@ from torchrl_sherpa.returns import MC_RETURN_KEY, NStepSegments, SegmentReturns,
 from torchrl_sherpa.training.factories import make_sac_loss
 
 __all__ = [
-    "PRESET_DIR", "load_preset", "preset_names", "AUTOCAST_DTYPES", "MC_BOUND_SOURCES", "autocast_dtype", "check_levers", "make_sac_family_loss",
+    "BCConfig", "PRESET_DIR", "load_preset", "preset_names", "AUTOCAST_DTYPES", "MC_BOUND_SOURCES", "autocast_dtype", "check_levers", "make_sac_family_loss",
     "split_extra_keys", "split_episode_fn", "measure_switch_horizon", "uses_redq",
 ]
 
@@ -65,6 +69,17 @@ N_STEP_SOURCES = {"all": (HEURISTIC, ACTOR), "heuristic": (HEURISTIC,), "actor":
 SPLIT_RELABEL_SOURCES = {"off": (), "actor": (ACTOR,), "all": (ACTOR, HEURISTIC)}
 #: ``optim.autocast`` -> dtype
 AUTOCAST_DTYPES = {"off": None, "bf16": torch.bfloat16}
+
+
+@dataclass
+class BCConfig:
+    """``bc.*``, a departure from the paper (whose SHERPA clones no behaviour): RLingua's imitation
+    term on the heuristic's rows of the D_H/D_RL split, Q-filtered by default
+    (:class:`~torchrl_sherpa.objectives.ImitationRegularizedLoss`)."""
+
+    #: 0 (paper: off) | the coefficient of mean ||mu(s) - a_H||^2 over heuristic rows
+    weight: float = field(default=0.0, metadata={"range": (0, None, False)})
+    q_filter: bool = True  #: imitate a row only where min Q(s, a_H) >= min Q(s, mu(s)) (Nair et al., 2018)
 
 
 #: the ``preset`` config group (``+preset=<name>``): options beyond the paper, several at once
@@ -131,6 +146,13 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
         if uses_redq(cfg) or cfg.her.split_relabel != "off":
             raise ValueError(f"value.n_step={cfg.value.n_step} does not combine with network.num_critics > 2 (REDQLoss "
                              "drops steps_to_next_obs) or her.split_relabel (a relabelled copy has one-step rewards).")
+    if float(cfg.bc.weight) > 0 and (not split or method.wrap_loss is not None):
+        raise ValueError(f"bc.weight={cfg.bc.weight} imitates the heuristic's rows of the D_H/D_RL split (sherpa, "
+                         f"herpa); {method.name} " + ("has its own imitation term (rlingua.imitation_weight)."
+                                                      if method.wrap_loss is not None else "has no such split."))
+    if float(cfg.bc.weight) > 0 and cfg.her.split_relabel == "all":
+        raise ValueError("bc.weight > 0 with her.split_relabel=all would imitate the heuristic's actions under "
+                         "hindsight goals it did not choose them for: use her.split_relabel=actor or off.")
     if uses_redq(cfg) and method.agent_kind(cfg) != "sac":
         raise ValueError(f"network.num_critics={cfg.network.num_critics} (REDQ) needs a SAC method; {method.name} "
                          "trains TD3. Use network.num_critics=2.")
@@ -185,8 +207,9 @@ def split_episode_fn(cfg: DictConfig, generator: torch.Generator | None = None):
 
 
 def split_extra_keys(cfg: DictConfig) -> list:
-    """The entries the replay must keep for the bound and the n-step targets."""
-    return ([MC_RETURN_KEY] if cfg.value.mc_bound != "off" else []) + (["steps_to_next_obs"] if cfg.value.n_step > 1 else [])
+    """The entries the replay must keep for the bound, the n-step targets and the imitation term."""
+    bc = ["relay_source"] if float(cfg.bc.weight) > 0 else []
+    return ([MC_RETURN_KEY] if cfg.value.mc_bound != "off" else []) + (["steps_to_next_obs"] if cfg.value.n_step > 1 else []) + bc
 
 
 def measure_switch_horizon(env: EnvBase, heuristic, episodes: int, max_steps: int, num_segments: int) -> int:
