@@ -299,13 +299,13 @@ def test_every_preset_composes_in_hydra_as_in_make_config_and_is_valid(name):
 
 
 def test_fast_preset_is_the_screen_winner_and_leaves_everything_else_as_the_paper():
-    """``+preset=fast`` is hindsight relabelling of the actor's rows (the lever that separated
-    in docs/results/levers/); every other key stays ``method=sherpa``'s."""
+    """``+preset=fast`` is the critics' LayerNorm (the best row at 50k env steps in
+    docs/results/fast/); every other key stays ``method=sherpa``'s."""
     from torchrl_sherpa.training.rundir import config_changes
 
     fast, paper = make_config(["+preset=fast"]), make_config([])
     changes = config_changes(paper, fast)
-    assert {k: new for k, (_, new) in changes.items()} == {"preset": "fast", "her.split_relabel": "actor"}, changes
+    assert {k: new for k, (_, new) in changes.items()} == {"preset": "fast", "network.critic_layer_norm": True}, changes
 
 
 def test_her_layernorm_preset_is_exactly_the_her_and_layernorm_presets_together():

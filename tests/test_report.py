@@ -168,3 +168,19 @@ def test_final_table_pairs_each_actor_with_its_heuristic_and_counts_seeds_signif
     assert row["final actor %"] == f"88.3 ± {np.std([95.0, 90.0, 80.0], ddof=1):.1f}"
     assert row["seeds above (p < 0.05)"] == "1/3"  # seed 1 is above but not significantly; seed 2 is below
     assert row["McNemar p per seed"] == "1e-06, 0.2, 0.01"
+
+
+def test_runs_in_progress_read_the_budget_a_resume_asked_for(tmp_path):
+    from omegaconf import OmegaConf
+
+    from torchrl_sherpa.screening import runs_in_progress
+    from torchrl_sherpa.training.config import make_config
+
+    run = tmp_path / "PandaPush-v3" / "sherpa" / "superior" / "seed1"
+    (run / "checkpoints" / "ckpt_000000020990").mkdir(parents=True)
+    (run / "config.yaml").write_text(OmegaConf.to_yaml(make_config(["env.task=PandaPush-v3", "seed=1",
+                                                                    "collector.total_frames=20000"])))
+    assert runs_in_progress(tmp_path)[0][4] == "20990 of 20000"
+    for n in (1, 2):  # a finished 20k screen run taken on to 50k, then resumed again
+        (run / f"config.resume-{n}.yaml").write_text("collector:\n  total_frames: 50000\n")
+    assert runs_in_progress(tmp_path) == [["PandaPush-v3", "sherpa", "superior", "1", "20990 of 50000", str(run)]]

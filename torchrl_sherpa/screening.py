@@ -168,10 +168,8 @@ def runs_in_progress(root: str | Path) -> list[list[str]]:
     """``[task, label, heuristic, seed, frames of the last checkpoint, run dir]`` of every run
     under ``root`` that has a config and checkpoints but no ``summary.json`` (stopped or still
     running: resume it with ``resume=<run dir>``)."""
-    from omegaconf import OmegaConf
-
-    from torchrl_sherpa.training.config import with_schema_defaults
     from torchrl_sherpa.training.labels import config_label, heuristic_id
+    from torchrl_sherpa.training.rundir import RunDir
 
     rows = []
     for cfg_path in sorted(Path(root).rglob("config.yaml")):
@@ -180,7 +178,7 @@ def runs_in_progress(root: str | Path) -> list[list[str]]:
         if (d / "summary.json").is_file() or not ckpts:
             continue
         try:
-            cfg = with_schema_defaults(OmegaConf.load(cfg_path))
+            cfg = RunDir(d).current_config()  # a resume's budget, when one asked for more frames
             frames = max(int(p.name.split("_")[-1]) for p in ckpts)
         except (ValueError, OSError):
             continue

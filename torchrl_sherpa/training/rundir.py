@@ -117,6 +117,13 @@ class RunDir:
             raise FileNotFoundError(f"{self.path} is not a run directory (no config.yaml).")
         return with_schema_defaults(OmegaConf.load(self.config_path))
 
+    def current_config(self) -> DictConfig:
+        """:meth:`read_config` with every ``config.resume-<n>.yaml`` merged in order: what the run
+        goes on with (a resume's larger ``collector.total_frames``, for one)."""
+        cfg = self.read_config()
+        resumes = sorted(self.path.glob("config.resume-*.yaml"), key=lambda p: int(p.stem.rsplit("-", 1)[-1]))
+        return OmegaConf.merge(cfg, *[OmegaConf.load(p) for p in resumes]) if resumes else cfg
+
     def write_config(self, cfg: DictConfig, fresh: bool = False) -> Path:
         """Writes ``config.yaml`` at a run's start (``fresh``: nothing trained yet, so an older
         file is replaced); a resume that changes safe keys appends ``config.resume-<n>.yaml``
