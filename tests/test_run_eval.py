@@ -88,9 +88,12 @@ def test_a_heuristic_cache_replays_the_same_paired_result_without_playing_the_he
     assert key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95) != key("FetchReach-v4", "inferior", None, 0, 4, 2, 0.95)
 
 
-@pytest.mark.parametrize("method", ["td3_her", "rlingua"])
-def test_load_actor_of_td3_and_rlingua_runs(tmp_path, method):
-    train(cfg_with(*TINY, f"method={method}"), tmp_path)
+@pytest.mark.parametrize("method", ["method=td3_her", "method=rlingua", "method=rlingua rlingua.base=sac",
+                                    "+preset=qbc"])
+def test_load_actor_of_td3_and_imitation_wrapped_runs(tmp_path, method):
+    # a SAC loss inside the imitation wrapper registers its target entropy on first use: a fresh
+    # wrapper must too before it loads a trained one's state (rlingua on SAC, sherpa@qbc)
+    train(cfg_with(*TINY, *method.split()), tmp_path)
     env = make_env("FetchReach-v4")
     actor, frames = load_actor(tmp_path, env)
     ckpt = sorted((tmp_path / "checkpoints").glob("ckpt_*"))[-1]

@@ -88,6 +88,21 @@ class ImitationRegularizedLoss(LossModule):
         except AttributeError:
             return getattr(super().__getattr__("loss"), name)
 
+    def _materialise(self) -> None:
+        # SAC and REDQ register their target entropy as a buffer on first use (their own
+        # state_dict / load_state_dict do so first); the wrapper must too, or a trained loss's
+        # checkpoint holds a key that a freshly built one lacks
+        if isinstance(getattr(type(self.loss), "target_entropy", None), property):
+            self.loss.target_entropy
+
+    def state_dict(self, *args, **kwargs):
+        self._materialise()
+        return super().state_dict(*args, **kwargs)
+
+    def load_state_dict(self, state_dict, *args, **kwargs):
+        self._materialise()
+        return super().load_state_dict(state_dict, *args, **kwargs)
+
     def imitation_mask(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Rows that imitate: heuristic actions with their own goal. Bool ``[B]``."""
         source = tensordict.get(self.source_key, None)
