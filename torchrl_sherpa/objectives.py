@@ -10,10 +10,40 @@ from torchrl.objectives import LossModule
 
 from torchrl_sherpa.relay import HEURISTIC
 
-__all__ = ["ImitationRegularizedLoss"]
+__all__ = ["ImitationRegularizedLoss", "WrappingLoss"]
 
 
-class ImitationRegularizedLoss(LossModule):
+class WrappingLoss(LossModule):
+    """A loss around a TorchRL loss held as the submodule named ``wrapped`` (a class attribute):
+    attributes it lacks are the wrapped loss's (the optimiser and the target updater read its
+    parameters), and a wrapped SAC/REDQ loss's lazily created target-entropy buffer is made
+    before ``state_dict``/``load_state_dict``, as TorchRL's losses do for themselves (otherwise a
+    trained loss's checkpoint holds a key that a freshly built wrapper lacks).
+    """
+
+    wrapped = "loss"
+
+    def __getattr__(self, name: str):
+        try:
+            return super().__getattr__(name)
+        except AttributeError:
+            return getattr(super().__getattr__(type(self).wrapped), name)
+
+    def _materialise(self) -> None:
+        inner = getattr(self, type(self).wrapped)
+        if isinstance(getattr(type(inner), "target_entropy", None), property):
+            inner.target_entropy
+
+    def state_dict(self, *args, **kwargs):
+        self._materialise()
+        return super().state_dict(*args, **kwargs)
+
+    def load_state_dict(self, state_dict, *args, **kwargs):
+        self._materialise()
+        return super().load_state_dict(state_dict, *args, **kwargs)
+
+
+class ImitationRegularizedLoss(WrappingLoss):
     """Adds RLingua's imitation term to an actor-critic loss (SAC or TD3), without touching it.
 
     ``loss_imitation = weight · mean_{i ∈ H} ‖μ_θ(s_i) − a_i‖²`` over the rows ``H`` of the
@@ -80,28 +110,6 @@ class ImitationRegularizedLoss(LossModule):
         self.source_key = source_key
         self.relabelled_key = relabelled_key
         self.action_key = action_key
-
-    def __getattr__(self, name: str):
-        # the optimiser and target updaters read the wrapped loss's parameters and buffers
-        try:
-            return super().__getattr__(name)
-        except AttributeError:
-            return getattr(super().__getattr__("loss"), name)
-
-    def _materialise(self) -> None:
-        # SAC and REDQ register their target entropy as a buffer on first use (their own
-        # state_dict / load_state_dict do so first); the wrapper must too, or a trained loss's
-        # checkpoint holds a key that a freshly built one lacks
-        if isinstance(getattr(type(self.loss), "target_entropy", None), property):
-            self.loss.target_entropy
-
-    def state_dict(self, *args, **kwargs):
-        self._materialise()
-        return super().state_dict(*args, **kwargs)
-
-    def load_state_dict(self, state_dict, *args, **kwargs):
-        self._materialise()
-        return super().load_state_dict(state_dict, *args, **kwargs)
 
     def imitation_mask(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Rows that imitate: heuristic actions with their own goal. Bool ``[B]``."""

@@ -10,9 +10,9 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP
-from torchrl.objectives import LossModule, SACLoss
 
 from torchrl_sherpa.normalization import RunningNorm
+from torchrl_sherpa.objectives import WrappingLoss
 from torchrl_sherpa.relay import HEURISTIC
 
 __all__ = ["SOURCE_KEY", "StateActionNet", "StateNet", "expert_mask", "gradient_penalty"]
@@ -141,29 +141,11 @@ def _rsample(actor, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
     return a, (lp if lp.ndim == 1 else lp.reshape(lp.shape[0], -1).sum(-1))
 
 
-class _Delegating(LossModule):
+class _Delegating(WrappingLoss):
     """A loss wrapping an RL loss (``self.rl``): the optimiser and the target updater read the
     wrapped loss's actor, critic and α parameters through attribute delegation."""
 
-    def __getattr__(self, name: str):
-        try:
-            return super().__getattr__(name)
-        except AttributeError:
-            return getattr(super().__getattr__("rl"), name)
+    wrapped = "rl"
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
-
-    def _materialise(self) -> None:
-        # SAC registers its target entropy as a buffer on first use; its own state_dict and
-        # load_state_dict do so first, and a wrapper's must too
-        if isinstance(self.rl, SACLoss):
-            self.rl.target_entropy
-
-    def state_dict(self, *args, **kwargs):
-        self._materialise()
-        return super().state_dict(*args, **kwargs)
-
-    def load_state_dict(self, state_dict, *args, **kwargs):
-        self._materialise()
-        return super().load_state_dict(state_dict, *args, **kwargs)
