@@ -19,6 +19,18 @@ class WrappingLoss(LossModule):
     parameters), and a wrapped SAC/REDQ loss's lazily created target-entropy buffer is made
     before ``state_dict``/``load_state_dict``, as TorchRL's losses do for themselves (otherwise a
     trained loss's checkpoint holds a key that a freshly built wrapper lacks).
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_sac_loss
+        >>> env = make_env("FetchReach-v4")
+        >>> class Wrapped(WrappingLoss):
+        ...     def __init__(self, loss):
+        ...         super().__init__()
+        ...         self.loss = loss
+        >>> w = Wrapped(make_sac_loss(make_sac_actor(env, (32,)), make_qvalue(env, (32,))))
+        >>> "loss._target_entropy" in w.state_dict(), w.target_entropy == w.loss.target_entropy
+        (True, True)
     """
 
     wrapped = "loss"
