@@ -29,7 +29,7 @@ class WrappingLoss(LossModule):
         ...         super().__init__()
         ...         self.loss = loss
         >>> w = Wrapped(make_sac_loss(make_sac_actor(env, (32,)), make_qvalue(env, (32,))))
-        >>> "loss._target_entropy" in w.state_dict(), w.target_entropy == w.loss.target_entropy
+        >>> "loss._target_entropy" in w.state_dict(), w.target_entropy is w.loss.target_entropy
         (True, True)
     """
 
