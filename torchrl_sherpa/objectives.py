@@ -147,7 +147,7 @@ class ImitationRegularizedLoss(WrappingLoss):
         values = []
         for k in range(params.batch_size[0]):
             with params[k].to_module(net):
-                values.append(net(td.copy()).get("state_action_value").reshape(-1))
+                values.append(net(td.copy()).get(loss.tensor_keys.state_action_value).reshape(-1))
         return torch.stack(values).min(0).values
 
     def imitation_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
