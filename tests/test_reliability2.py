@@ -39,10 +39,10 @@ SHORT = [a for a in TINY if not a.startswith(("collector.total_frames", "checkpo
 SHORT += ["collector.total_frames=300", "checkpoint.keep=10"]
 
 
-def recipe(*args, timeout=300, env=None):
+def recipe(*args, timeout=300, env=None, cwd=None):
     env = dict(os.environ, WANDB_MODE="offline", **(env or {}))
     return subprocess.run([sys.executable, RECIPE, *args], capture_output=True, text=True, timeout=timeout,
-                          env=env, stdin=subprocess.DEVNULL)
+                          env=env, stdin=subprocess.DEVNULL, cwd=cwd)
 
 
 @pytest.fixture
@@ -60,10 +60,15 @@ def stopped_run(tmp_path):
 
 # 1. resume reads the run's own config -------------------------------------------------------------
 
-def test_resume_with_only_the_run_dir_continues_as_configured(stopped_run):
+def test_resume_with_only_the_run_dir_continues_as_configured(stopped_run, tmp_path_factory):
     before = (stopped_run / "config.yaml").read_text()
-    out = recipe(f"resume={stopped_run}")  # the defaults say FetchPush-v4, 50,000 frames
+    elsewhere = tmp_path_factory.mktemp("cwd")
+    out = recipe(f"resume={stopped_run}", cwd=elsewhere)  # the defaults say FetchPush-v4, 50,000 frames
     assert out.returncode == 0, out.stderr[-3000:]
+    # Hydra's log and record go to the resumed run, not to the defaults' label path under the cwd
+    assert list(elsewhere.iterdir()) == []
+    assert "resuming" in (stopped_run / "sherpa_sac.log").read_text()
+    assert (stopped_run / ".hydra" / "resume" / "overrides.yaml").read_text().strip() == f"- resume={stopped_run}"
     s = RunDir(stopped_run).read_summary()
     assert s.task == "FetchReach-v4" and s.total_frames == 300 and s.eval_curve["frames"] == [0, 100, 200, 300]
     assert s.resumed_from.endswith("ckpt_000000000200")

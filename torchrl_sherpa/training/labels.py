@@ -30,10 +30,11 @@ from typing import Sequence
 from omegaconf import OmegaConf
 
 from torchrl_sherpa.training.methods import METHODS, method_names
+from torchrl_sherpa.training.resume import resumed_run_path
 
 __all__ = [
-    "DEFAULT_SEGMENTS", "LabelError", "config_label", "heuristic_id", "parse_method_label", "register_resolvers", "run_label",
-    "split_segments",
+    "DEFAULT_SEGMENTS", "LabelError", "config_label", "heuristic_id", "parse_method_label", "register_resolvers", "run_dir_for",
+    "run_label", "split_segments",
 ]
 
 DEFAULT_SEGMENTS = 2
@@ -119,11 +120,35 @@ def heuristic_id(variant: str, source: str | None = None) -> str:
 
 
 def register_resolvers() -> None:
-    """Registers ``${run_label:method,phase_reward,num_segments}`` and
-    ``${heuristic_id:variant,source}`` with OmegaConf (idempotent), for ``hydra.run.dir``."""
+    """Registers ``${run_label:method,phase_reward,num_segments}``, ``${heuristic_id:variant,source}``
+    and ``${run_dir:resume,default}`` with OmegaConf (idempotent), for ``hydra.run.dir``, and
+    ``${hydra_subdir:resume}`` for ``hydra.output_subdir``: a ``resume=<run dir>`` keeps its
+    Hydra record in ``.hydra/resume/``, so the start's ``.hydra/`` stays as it was."""
     if not OmegaConf.has_resolver("run_label"):
         OmegaConf.register_new_resolver(
             "run_label", lambda m, pr, n, p=None: run_label(m, str(pr).lower() == "true", int(n), p)
         )
     if not OmegaConf.has_resolver("heuristic_id"):
         OmegaConf.register_new_resolver("heuristic_id", lambda v, s=None: heuristic_id(v, s))
+    if not OmegaConf.has_resolver("run_dir"):
+        OmegaConf.register_new_resolver("run_dir", run_dir_for)
+    if not OmegaConf.has_resolver("hydra_subdir"):
+        OmegaConf.register_new_resolver(
+            "hydra_subdir", lambda resume: ".hydra" if resumed_run_path(resume) is None else ".hydra/resume"
+        )
+
+
+def run_dir_for(resume: str | None, default: str) -> str:
+    """``${run_dir:${resume},<default>}``: the directory a run works in. ``resume=<run dir>``
+    (or one of its checkpoints) names it; without ``resume`` or with ``resume=auto`` it is
+    ``default``, the label path. So Hydra's log and ``.hydra/`` of a resumed run go to that run,
+    not to the label path of the command line's defaults.
+
+    Examples:
+        >>> run_dir_for(None, "runs/FetchReach-v4/sherpa/superior/seed0")
+        'runs/FetchReach-v4/sherpa/superior/seed0'
+        >>> run_dir_for("/r/PandaPush-v3/sherpa/superior/seed1/checkpoints/ckpt_000000040000", "runs/x")
+        '/r/PandaPush-v3/sherpa/superior/seed1'
+    """
+    path = resumed_run_path(resume)
+    return str(default) if path is None else str(path)

@@ -22,9 +22,29 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_sherpa.checkpoint import CheckpointError, verify_checkpoint
 from torchrl_sherpa.training.rundir import ResumeRefused, RunDir, refuse_unsafe
 
-__all__ = ["ResumeRefused", "extends_finished_run", "override_keys", "resume_config", "resume_point", "resume_target"]
+__all__ = [
+    "ResumeRefused", "extends_finished_run", "override_keys", "resume_config", "resume_point", "resume_target",
+    "resumed_run_path",
+]
 
 log = logging.getLogger(__name__)
+
+
+def resumed_run_path(resume: str | None) -> Path | None:
+    """The run directory a ``resume=`` value names: ``None`` for no value or ``"auto"`` (the
+    configured directory), the run of a ``<run>/checkpoints/ckpt_<frames>`` directory, else the
+    value itself.
+
+    Examples:
+        >>> resumed_run_path("auto") is None, resumed_run_path("runs/r/checkpoints/ckpt_000000001000").as_posix()
+        (True, 'runs/r')
+    """
+    if not resume or str(resume) in ("auto", "None", "null"):
+        return None
+    path = Path(resume)
+    if path.name.startswith("ckpt_") and path.parent.name == "checkpoints":
+        return path.parent.parent
+    return path
 
 
 def resume_target(resume: str | None, run_dir: str | Path) -> tuple[RunDir, Path | None]:
@@ -33,12 +53,10 @@ def resume_target(resume: str | None, run_dir: str | Path) -> tuple[RunDir, Path
     ``None``/``"auto"``: ``run_dir`` itself; a run directory: that one; a ``ckpt_*`` directory
     (``<run>/checkpoints/ckpt_<frames>``): its run and that checkpoint.
     """
-    if not resume or resume == "auto":
+    path = resumed_run_path(resume)
+    if path is None:
         return RunDir(run_dir), None
-    path = Path(resume)
-    if path.name.startswith("ckpt_") and path.parent.name == "checkpoints":
-        return RunDir(path.parent.parent), path
-    return RunDir(path), None
+    return RunDir(path), (Path(resume) if path != Path(resume) else None)
 
 
 def resume_point(rundir: RunDir, resume: str | None, explicit: Path | None = None) -> tuple[Path | None, dict | None]:
