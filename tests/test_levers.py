@@ -319,6 +319,17 @@ def test_her_layernorm_preset_is_exactly_the_her_and_layernorm_presets_together(
     assert both == {"her.split_relabel": "actor", "network.critic_layer_norm": True}
 
 
+def test_imitate_preset_is_qbc_without_its_filter():
+    """``+preset=imitate`` is ``qbc``'s imitation term on every heuristic row (no Q-filter)."""
+    from torchrl_sherpa.training.rundir import config_changes
+
+    paper = make_config([])
+    def changed(name):
+        return {k: new for k, (_, new) in config_changes(paper, make_config([f"+preset={name}"])).items() if k != "preset"}
+    assert changed("imitate") == {"bc.weight": 1.0, "bc.q_filter": False}
+    assert changed("qbc") == {"bc.weight": 1.0}  # the filter is bc's default
+
+
 # -- end to end ------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("overrides", [

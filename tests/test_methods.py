@@ -228,6 +228,8 @@ def test_sherpa_with_q_filtered_imitation_trains_and_is_refused_where_it_has_no_
     run = build_run(cfg_with(*TINY, "+preset=qbc"), tmp_path / "built")
     loss = run.extras["parts"].loss
     assert isinstance(loss, ImitationRegularizedLoss) and loss.q_filter and loss.weight == 1.0
+    unfiltered = build_run(cfg_with(*TINY, "+preset=imitate"), tmp_path / "imitate").extras["parts"].loss
+    assert isinstance(unfiltered, ImitationRegularizedLoss) and not unfiltered.q_filter and unfiltered.weight == 1.0
     for bad, match in ((["method=rlingua", "bc.weight=1"], "its own imitation term"),
                        (["method=sac_her", "bc.weight=1"], "no such split"),
                        (["bc.weight=1", "her.split_relabel=all"], "hindsight goals")):
