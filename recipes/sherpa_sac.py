@@ -22,6 +22,7 @@ from omegaconf import DictConfig
 from torchrl_sherpa.checkpoint import CheckpointError
 from torchrl_sherpa.training import TrainingInterrupted, register_resolvers, train
 from torchrl_sherpa.training.rundir import RunDirLocked
+from torchrl_sherpa.training.summary import RunSummary
 
 register_resolvers()  # ${run_label:...} in the run directory, before Hydra composes
 
@@ -43,12 +44,7 @@ def main(cfg: DictConfig) -> None:
     except (RunDirLocked, CheckpointError) as err:
         print(f"sherpa_sac: {err}", file=sys.stderr)
         sys.exit(2)
-    h = summary.get("heuristic_success")
-    print(
-        f"{summary['method']} on {summary['task']} (seed {summary['seed']}): "
-        f"max success {summary['max_success']:.1f}%, AUC {summary['auc']:.1f}%, "
-        f"heuristic {'n/a' if h is None else f'{h:.1f}%'} after {summary['total_frames']} frames"
-    )
+    print(RunSummary.from_dict(summary).headline())
     print(f"run directory: {summary['run_dir']}")
 
 

@@ -226,11 +226,12 @@ def test_recipe_cli_runs_and_prints_run_dir(tmp_path):
     env = dict(os.environ, WANDB_MODE="offline")
     out = subprocess.run(
         [sys.executable, str(ROOT / "recipes" / "sherpa_sac.py"), *TINY, "logger.backend=wandb",
-         f"hydra.run.dir={tmp_path}"],
+         "+preset=fast", f"hydra.run.dir={tmp_path}"],
         capture_output=True, text=True, env=env, timeout=600, stdin=subprocess.DEVNULL,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert f"run directory: {tmp_path}" in out.stdout
+    assert "sherpa@fast on FetchReach-v4 (seed 0): max success " in out.stdout  # the label, not the method
     assert (tmp_path / "summary.json").is_file()
     assert list((tmp_path / "wandb").glob("offline-run-*"))
 

@@ -73,6 +73,19 @@ class RunSummary:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def headline(self) -> str:
+        """The one line a recipe prints at the end: the run's label (its preset, segments and
+        phase rewards with it), task, seed, Max, AUC and the in-run heuristic.
+
+        Examples:
+            >>> RunSummary.from_curve(task="PandaPush-v3", method="sherpa", label="sherpa@fast", variant="superior",
+            ...                       seed=1, frames=[0, 100], success=[0.0, 0.5]).headline()
+            'sherpa@fast on PandaPush-v3 (seed 1): max success 50.0%, AUC 25.0%, heuristic n/a after 100 frames'
+        """
+        h = "n/a" if self.heuristic_success is None else f"{self.heuristic_success:.1f}%"
+        return (f"{self.label or self.method} on {self.task} (seed {self.seed}): max success {self.max_success:.1f}%, "
+                f"AUC {self.auc:.1f}%, heuristic {h} after {self.total_frames} frames")
+
     @classmethod
     def from_dict(cls, data: Any) -> "RunSummary":
         """Reads a summary dict; raises ``ValueError`` naming what is missing or malformed."""
