@@ -58,7 +58,7 @@ def main(cfg: DictConfig) -> None:
     out = Path(cfg.out or RunDir(cfg.run).eval_path(result["frames"], result["episodes"], cfg.seed))
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
-    print(_line(f"{result['task']} {result['method']} actor at {result['frames']} frames", result))
+    print(_line(f"{result['task']} {result['label']} actor at {result['frames']} frames", result))
     names = result.get("milestone_names") or []
     if names:
         print(_milestones_line(result, names))

@@ -33,7 +33,7 @@ def _loaded_from(ckpt: Path, actor) -> bool:
 def test_evaluate_run_plays_the_checkpoint_actor_and_the_heuristic(tiny_sweep):
     run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0"
     r = evaluate_run(run, episodes=3, num_envs=2, heuristic=True)
-    assert r["task"] == "FetchReach-v4" and r["method"] == "sherpa" and r["frames"] == 200
+    assert r["task"] == "FetchReach-v4" and r["method"] == r["label"] == "sherpa" and r["frames"] == 200
     assert r["episodes"] == 4 and Path(r["checkpoint"]).name.endswith("200")  # rounded up to 2 rounds of 2
     assert 0.0 <= r["success"] <= 1.0 and r["ci95"][0] <= r["success"] <= r["ci95"][1]
     assert r["heuristic"]["success"] == 1.0 and r["heuristic"]["episodes"] == 4
@@ -99,7 +99,9 @@ def test_load_actor_of_td3_and_imitation_wrapped_runs(tmp_path, method):
     ckpt = sorted((tmp_path / "checkpoints").glob("ckpt_*"))[-1]
     assert frames == 200 and _loaded_from(ckpt, actor)
     assert actor(env.reset())["action"].shape == (4,)
-    assert evaluate_run(tmp_path, episodes=1, num_envs=1)["episodes"] == 1
+    r = evaluate_run(tmp_path, episodes=1, num_envs=1)
+    label = "sherpa@qbc" if method == "+preset=qbc" else method.split()[0].removeprefix("method=")
+    assert r["episodes"] == 1 and r["label"] == label  # the run's label, a preset with it
 
 
 def test_evaluate_run_refuses_what_it_cannot_measure(tiny_sweep, tmp_path):
@@ -124,7 +126,7 @@ def test_eval_run_cli_writes_json(tiny_sweep, tmp_path):
     r = json.loads(out.read_text())
     assert r["episodes"] == 2 and r["heuristic"]["episodes"] == 2 and "wall_time_s" in r
     assert r["outcomes"]["episodes"] == 2 and sum(r["paired"][k] for k in ("both", "actor_only", "heuristic_only", "neither")) == 2
-    assert "actor at 200 frames" in proc.stdout and "heuristic (superior)" in proc.stdout
+    assert "FetchReach-v4 sherpa actor at 200 frames" in proc.stdout and "heuristic (superior)" in proc.stdout
     assert "mean discounted return (gamma 0.95)" in proc.stdout and "same episodes: both" in proc.stdout
     assert proc.stdout.count("milestones reached: gripper_at_goal ") == 2  # the actor's line and the heuristic's
     proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={tmp_path}"],

@@ -32,7 +32,7 @@ from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.evaluation import evaluate, milestone_checks
 from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.metrics import mcnemar_exact
-from torchrl_sherpa.training.labels import heuristic_id
+from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.methods import get_method, make_actor_and_losses
 from torchrl_sherpa.training.rundir import RunDir
 
@@ -228,7 +228,7 @@ def evaluate_run(
                           milestones=None if milestones is None else milestones.to(device))
     finally:
         env.close()
-    result = {"task": task, "method": cfg.method, "run": str(rundir.path), "checkpoint": str(path),
+    result = {"task": task, "method": cfg.method, "label": config_label(cfg), "run": str(rundir.path), "checkpoint": str(path),
               "frames": frames, "seed": seed, "milestone_names": _names(milestones),
               **played.to_dict(outcomes=outcomes)}
     if heuristic:
