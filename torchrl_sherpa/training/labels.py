@@ -30,11 +30,10 @@ from typing import Sequence
 from omegaconf import OmegaConf
 
 from torchrl_sherpa.training.methods import METHODS, method_names
-from torchrl_sherpa.training.resume import resumed_run_path
 
 __all__ = [
-    "DEFAULT_SEGMENTS", "LabelError", "config_label", "heuristic_id", "parse_method_label", "register_resolvers", "run_dir_for",
-    "run_label", "split_segments",
+    "DEFAULT_SEGMENTS", "LabelError", "config_label", "heuristic_id", "parse_method_label", "register_resolvers", "resumed_run_path",
+    "run_dir_for", "run_label", "split_segments",
 ]
 
 DEFAULT_SEGMENTS = 2
@@ -117,6 +116,23 @@ def heuristic_id(variant: str, source: str | None = None) -> str:
         where = str(Path(where).expanduser().resolve())
     digest = hashlib.sha1(f"{where}:{name}".encode()).hexdigest()[:8]
     return f"user-{re.sub(r'[^A-Za-z0-9_]', '_', name) or 'heuristic'}-{digest}"
+
+
+def resumed_run_path(resume: str | None) -> Path | None:
+    """The run directory a ``resume=`` value names: ``None`` for no value or ``"auto"`` (the
+    configured directory), the run of a ``<run>/checkpoints/ckpt_<frames>`` directory, else the
+    value itself.
+
+    Examples:
+        >>> resumed_run_path("auto") is None, resumed_run_path("runs/r/checkpoints/ckpt_000000001000").as_posix()
+        (True, 'runs/r')
+    """
+    if not resume or str(resume) in ("auto", "None", "null"):
+        return None
+    path = Path(resume)
+    if path.name.startswith("ckpt_") and path.parent.name == "checkpoints":
+        return path.parent.parent
+    return path
 
 
 def register_resolvers() -> None:

@@ -20,31 +20,14 @@ from typing import Any, Sequence
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_sherpa.checkpoint import CheckpointError, verify_checkpoint
+from torchrl_sherpa.training.labels import resumed_run_path
 from torchrl_sherpa.training.rundir import ResumeRefused, RunDir, refuse_unsafe
 
 __all__ = [
     "ResumeRefused", "extends_finished_run", "override_keys", "resume_config", "resume_point", "resume_target",
-    "resumed_run_path",
 ]
 
 log = logging.getLogger(__name__)
-
-
-def resumed_run_path(resume: str | None) -> Path | None:
-    """The run directory a ``resume=`` value names: ``None`` for no value or ``"auto"`` (the
-    configured directory), the run of a ``<run>/checkpoints/ckpt_<frames>`` directory, else the
-    value itself.
-
-    Examples:
-        >>> resumed_run_path("auto") is None, resumed_run_path("runs/r/checkpoints/ckpt_000000001000").as_posix()
-        (True, 'runs/r')
-    """
-    if not resume or str(resume) in ("auto", "None", "null"):
-        return None
-    path = Path(resume)
-    if path.name.startswith("ckpt_") and path.parent.name == "checkpoints":
-        return path.parent.parent
-    return path
 
 
 def resume_target(resume: str | None, run_dir: str | Path) -> tuple[RunDir, Path | None]:
