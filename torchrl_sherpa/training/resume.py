@@ -23,9 +23,7 @@ from torchrl_sherpa.checkpoint import CheckpointError, verify_checkpoint
 from torchrl_sherpa.training.labels import resumed_run_path
 from torchrl_sherpa.training.rundir import ResumeRefused, RunDir, refuse_unsafe
 
-__all__ = [
-    "ResumeRefused", "extends_finished_run", "override_keys", "resume_config", "resume_point", "resume_target",
-]
+__all__ = ["ResumeRefused", "extends_finished_run", "override_keys", "resume_config", "resume_point", "resume_target"]
 
 log = logging.getLogger(__name__)
 
