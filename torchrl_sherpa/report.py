@@ -232,7 +232,8 @@ def table_ii(cells, variant: str = "superior") -> tuple[list[str], list[list[str
 def _plot_cells(ax, cells_and_names, colors=None) -> None:
     for i, (cell, name) in enumerate(cells_and_names):
         x, m, s = cell.curve()
-        line, = ax.plot(x, m, label=f"{name} (n={len(cell.runs)})", color=None if colors is None else colors[i])
+        n = len(cell.runs)
+        line, = ax.plot(x, m, label=f"{name} ({n} seed{'s' if n != 1 else ''})", color=None if colors is None else colors[i])
         ax.fill_between(x, m - s, m + s, alpha=0.2, color=line.get_color())
 
 
