@@ -127,7 +127,7 @@ def resumed_run_path(resume: str | None) -> Path | None:
         >>> resumed_run_path("auto") is None, resumed_run_path("runs/r/checkpoints/ckpt_000000001000").as_posix()
         (True, 'runs/r')
     """
-    if not resume or str(resume) in ("auto", "None", "null"):
+    if not resume or resume == "auto":
         return None
     path = Path(resume)
     if path.name.startswith("ckpt_") and path.parent.name == "checkpoints":
