@@ -14,9 +14,10 @@ field                            what it changes
 ``her.split_relabel``            ``off`` | ``actor`` | ``all``: hindsight future-goal copies of
                                  those rows stored beside them, keeping the exact split
                                  (:class:`~torchrl_sherpa.her.StoredFutureGoals`)
-``bc.weight``, ``bc.q_filter``   an imitation term on the heuristic's rows (RLingua's), kept
-                                 only where the critics value the heuristic's action at least as
-                                 the actor's (Q-filter, Nair et al. 2018); the paper has none
+``bc.weight``, ``bc.q_filter``   an imitation term on the heuristic's rows (RLingua's); with
+                                 ``bc.q_filter`` (the default) a row is kept only where the
+                                 critics value the heuristic's action at least as the actor's
+                                 (Q-filter, Nair et al. 2018); the paper has none
 ``network.critic_layer_norm``    LayerNorm after every hidden layer of the critics (RLPD)
 ``network.num_critics``          critics in the ensemble; above 2 the loss is TorchRL's
                                  ``REDQLoss``: the target takes the min over a random subset of
