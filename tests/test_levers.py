@@ -328,6 +328,7 @@ def test_imitate_preset_is_qbc_without_its_filter():
         return {k: new for k, (_, new) in config_changes(paper, make_config([f"+preset={name}"])).items() if k != "preset"}
     assert changed("imitate") == {"bc.weight": 1.0, "bc.q_filter": False}
     assert changed("qbc") == {"bc.weight": 1.0}  # the filter is bc's default
+    assert changed("layernorm_imitate") == {**changed("layernorm"), **changed("imitate"), "bc.decay_frames": 25000}
 
 
 # -- end to end ------------------------------------------------------------------------------------

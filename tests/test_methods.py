@@ -222,6 +222,43 @@ def test_q_filter_keeps_only_heuristic_rows_the_critics_value_at_least_as_the_ac
     assert any(q.grad is not None and q.grad.abs().sum() > 0 for q in actor.parameters())
 
 
+def test_a_decaying_imitation_weight_falls_linearly_to_zero_with_the_frames_and_stays_out_of_the_state_dict():
+    env = make_env("FetchReach-v4")
+    actor = make_sac_actor(env, (32,))
+    base = make_sac_loss(actor, make_qvalue(env, (32,)))
+    td = env.rollout(8)
+    env.close()
+    td["relay_source"] = torch.tensor([HEURISTIC] * 5 + [ACTOR] * 3).unsqueeze(-1)
+    constant = ImitationRegularizedLoss(base, actor, weight=2.0)
+    decaying = ImitationRegularizedLoss(base, actor, weight=2.0, decay_frames=1000)
+    full = constant.imitation_loss(td)[0]
+    assert full.item() > 0
+    for frames, factor in ((0, 1.0), (250, 0.75), (1000, 0.0), (5000, 0.0)):
+        decaying.set_frames(frames)
+        constant.set_frames(frames)  # no decay: ignored
+        assert decaying.imitation_loss(td)[0].item() == pytest.approx(factor * full.item(), abs=1e-7)
+        assert constant.imitation_loss(td)[0].item() == pytest.approx(full.item())
+        assert decaying(td)["imitation_weight"].item() == pytest.approx(2.0 * factor)
+    assert not any("_decay" in k for k in decaying.state_dict())  # it follows from the frames, also on resume
+    with pytest.raises(ValueError, match="decay_frames must be >= 0"):
+        ImitationRegularizedLoss(base, actor, decay_frames=-1)
+
+
+def test_the_trainer_hands_the_frames_to_a_decaying_imitation_term(tmp_path):
+    cfg = cfg_with(*TINY, "+preset=layernorm_imitate")
+    total = int(cfg.collector.total_frames)
+    cfg.bc.decay_frames = 2 * total
+    run = build_run(cfg, tmp_path / "run")
+    loss = run.extras["parts"].loss
+    assert isinstance(loss, ImitationRegularizedLoss) and loss.decay_frames == 2 * total and not loss.q_filter
+    assert loss.current_weight.item() == 1.0
+    run.trainer.train()
+    # set before the last batch's updates, from the frames collected by then (all of them)
+    assert run.trainer.collected_frames == total and loss.current_weight.item() == pytest.approx(0.5)
+    with pytest.raises(ValueError, match=r"bc.decay_frames=10 decays the imitation term, but bc.weight=0.0"):
+        validate_config(cfg_with(*TINY, "bc.decay_frames=10"))
+
+
 def test_sherpa_with_q_filtered_imitation_trains_and_is_refused_where_it_has_no_meaning(tmp_path):
     summary = train(cfg_with(*TINY, "+preset=qbc"), tmp_path / "qbc")
     assert summary["label"] == "sherpa@qbc" and summary["updates"] > 0

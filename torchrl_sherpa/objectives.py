@@ -83,6 +83,7 @@ class ImitationRegularizedLoss(WrappingLoss):
         actor: the actor module (same parameters as ``loss.actor_network``).
         weight: the imitation coefficient.
         q_filter: imitate only rows whose action the critics value at least as the actor's.
+        decay_frames: frames over which the weight decays linearly to zero (0: constant).
 
     Keyword Args:
         source_key, relabelled_key, action_key: tensordict keys.
@@ -106,6 +107,7 @@ class ImitationRegularizedLoss(WrappingLoss):
         actor: TensorDictModuleBase,
         weight: float = 1.0,
         q_filter: bool = False,
+        decay_frames: int = 0,
         *,
         source_key="relay_source",
         relabelled_key="her_relabelled",
@@ -114,14 +116,28 @@ class ImitationRegularizedLoss(WrappingLoss):
         super().__init__()
         if not float(weight) >= 0.0:
             raise ValueError(f"imitation weight must be >= 0, got {weight!r}.")
+        if int(decay_frames) < 0:
+            raise ValueError(f"imitation decay_frames must be >= 0 (0: no decay), got {decay_frames!r}.")
         self.loss = loss
         # the actor is already a submodule of ``loss``; keep a plain reference, not a second copy
         self.__dict__["_actor"] = actor
         self.weight = float(weight)
         self.q_filter = bool(q_filter)
+        self.decay_frames = int(decay_frames)
+        self.register_buffer("_decay", torch.ones(()), persistent=False)
         self.source_key = source_key
         self.relabelled_key = relabelled_key
         self.action_key = action_key
+
+    def set_frames(self, frames: int) -> None:
+        """The weight's factor after ``frames`` collected frames (1 without decay)."""
+        if self.decay_frames > 0:
+            self._decay.fill_(max(0.0, 1.0 - float(frames) / self.decay_frames))
+
+    @property
+    def current_weight(self) -> torch.Tensor:
+        """``weight`` times the decay factor (a 0-d tensor)."""
+        return self.weight * self._decay
 
     def imitation_mask(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Rows that imitate: heuristic actions with their own goal. Bool ``[B]``."""
@@ -164,8 +180,8 @@ class ImitationRegularizedLoss(WrappingLoss):
         if self.q_filter:  # imitate where the heuristic's action looks at least as good as the actor's
             keep = (self._min_q(rows, target) >= self._min_q(rows, mu.detach())).to(err.dtype)
             frac = keep.sum() / mask.numel()
-            return self.weight * (err * keep).sum() / mask.sum(), frac
-        return self.weight * err.mean(), mask.float().mean()
+            return self.current_weight * (err * keep).sum() / mask.sum(), frac
+        return self.current_weight * err.mean(), mask.float().mean()
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         out = self.loss(tensordict)
@@ -173,4 +189,5 @@ class ImitationRegularizedLoss(WrappingLoss):
         out = out.clone(False) if isinstance(out, TensorDict) else out
         out.set("loss_imitation", term)
         out.set("imitation_fraction", frac.detach())
+        out.set("imitation_weight", self.current_weight.detach().clone())
         return out

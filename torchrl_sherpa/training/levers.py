@@ -17,7 +17,8 @@ field                            what it changes
 ``bc.weight``, ``bc.q_filter``   an imitation term on the heuristic's rows (RLingua's); with
                                  ``bc.q_filter`` (the default) a row is kept only where the
                                  critics value the heuristic's action at least as the actor's
-                                 (Q-filter, Nair et al. 2018); the paper has none
+                                 (Q-filter, Nair et al. 2018); the paper has none.
+``bc.decay_frames``              the term's weight falls linearly to 0 over that many frames
 ``network.critic_layer_norm``    LayerNorm after every hidden layer of the critics (RLPD)
 ``network.num_critics``          critics in the ensemble; above 2 the loss is TorchRL's
                                  ``REDQLoss``: the target takes the min over a random subset of
@@ -81,6 +82,8 @@ class BCConfig:
     #: 0 (paper: off) | the coefficient of mean ||mu(s) - a_H||^2 over heuristic rows
     weight: float = field(default=0.0, metadata={"range": (0, None, False)})
     q_filter: bool = True  #: imitate a row only where min Q(s, a_H) >= min Q(s, mu(s)) (Nair et al., 2018)
+    #: 0 (constant) | the weight falls linearly to 0 over the first decay_frames collected frames
+    decay_frames: int = field(default=0, metadata={"range": (0, None, False)})
 
 
 #: the ``preset`` config group (``+preset=<name>``): options beyond the paper, several at once
@@ -151,6 +154,9 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
         raise ValueError(f"bc.weight={cfg.bc.weight} imitates the heuristic's rows of the D_H/D_RL split (sherpa, "
                          f"herpa); {method.name} " + ("has its own imitation term (rlingua.imitation_weight)."
                                                       if method.wrap_loss is not None else "has no such split."))
+    if int(cfg.bc.decay_frames) > 0 and not float(cfg.bc.weight) > 0:
+        raise ValueError(f"bc.decay_frames={cfg.bc.decay_frames} decays the imitation term, but bc.weight="
+                         f"{cfg.bc.weight} turns it off: set bc.weight > 0, or bc.decay_frames=0.")
     if float(cfg.bc.weight) > 0 and cfg.her.split_relabel == "all":
         raise ValueError("bc.weight > 0 with her.split_relabel=all would imitate the heuristic's actions under "
                          "hindsight goals it did not choose them for: use her.split_relabel=actor or off.")

@@ -344,7 +344,8 @@ def make_actor_and_losses(
         base_loss = make_sac_family_loss(cfg, actor, qvalue)  # SAC, or REDQ's ensemble; MC bound
     loss = base_loss if method.wrap_loss is None else method.wrap_loss(cfg, base_loss, actor)
     if method.wrap_loss is None and float(cfg.bc.weight) > 0:  # bc.* (beyond the paper)
-        loss = ImitationRegularizedLoss(base_loss, actor, weight=float(cfg.bc.weight), q_filter=bool(cfg.bc.q_filter))
+        loss = ImitationRegularizedLoss(base_loss, actor, weight=float(cfg.bc.weight), q_filter=bool(cfg.bc.q_filter),
+                                        decay_frames=int(cfg.bc.decay_frames))
     return actor, base_loss, loss, norm_frames
 
 

@@ -183,9 +183,10 @@ def build_run(
     if callable(getattr(parts.policy, "check_finite", None)):
         # before the replay's hook: a batch in which the heuristic acted with NaN is not stored
         trainer.register_op("batch_process", HeuristicCheck(parts.policy, remote=remote))
-    if callable(getattr(parts.policy, "prob", None)):
-        # a decaying injection schedule advances with the frames collected (saved with the policy)
+    if callable(getattr(parts.policy, "prob", None)):  # a decaying injection schedule (saved with the policy)
         trainer.register_op("batch_process", ScheduleStep(parts.policy))
+    if callable(getattr(parts.loss, "set_frames", None)):  # bc.decay_frames: the weight follows the frames
+        trainer.register_op("pre_optim_steps", lambda: parts.loss.set_frames(trainer.collected_frames))
     parts.replay.register(trainer)
     # once per gradient step (the Trainer's TargetNetUpdaterHook would step once per batch)
     trainer.register_op("post_optim", target_updater.step)
