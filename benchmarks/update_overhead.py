@@ -1,4 +1,4 @@
-"""The SAC update's batch-independent cost: TorchRL's ``SACLoss`` vs the same update in plain PyTorch.
+"""The SAC update's batch-independent cost: TorchRL's ``SACLoss``, our ``FusedSACLoss`` and plain PyTorch.
 
 Both do one SAC update (loss + backward + Adam) with the run's networks' shapes (input
 normalisation, MLP 256x3, tanh-Gaussian actor, twin Q and target twin Q, learned alpha) on a
@@ -7,7 +7,8 @@ the arithmetic is negligible, so the time left is the per-update cost of Python,
 the loss's TensorDict plumbing. The plain version is a reference written for this measurement
 only (the package uses ``torchrl.objectives.SACLoss``); it does the same forward passes and
 the same gradients as ``SACLoss`` (critic weight gradients from the Q loss only); the script prints
-both updates' matrix-multiply GFLOP to show it.
+both updates' matrix-multiply GFLOP to show it. ``FusedSACLoss`` (``compile.fused=true``) is the
+package's own loss on plain tensors, with the run's parameters copied and the run's fused Adam.
 
     python benchmarks/update_overhead.py --task FetchPush-v4
 """
@@ -107,6 +108,15 @@ def main() -> None:
     obs_key = run.actor.in_keys[0]
     obs, act = batch[obs_key], batch["action"]
     plain = PlainSAC(obs.shape[-1], act.shape[-1], gamma=float(cfg.optim.gamma))
+    from torchrl_sherpa.training import make_optimizer
+    from torchrl_sherpa.training.factories import make_sac_loss
+
+    fused = make_sac_loss(run.actor, run.loss.qvalue_network, gamma=float(cfg.optim.gamma), fused=True)
+    fused.load_state_dict(run.loss.state_dict())
+    fused_opt = make_optimizer(fused, lr=float(cfg.optim.lr))
+
+    class _Fused:  # what sac_update reads of a run
+        loss, optimizer = fused, fused_opt
 
     def torchrl_update(b):
         sac_update(run, b)
@@ -120,19 +130,21 @@ def main() -> None:
     print(f"matmul work of one update at batch 512: SACLoss {ours_gflop:.2f} GFLOP, plain {plain_gflop:.2f} GFLOP")
     print(f"{a.task}, {torch.get_num_threads()} torch threads, ms per update (median over {a.rounds} interleaved rounds "
           f"of the median of 5 blocks of {a.updates}):")
-    print("| batch | TorchRL SACLoss | plain PyTorch | difference |")
-    print("|---|---|---|---|")
+    print("| batch | TorchRL SACLoss | FusedSACLoss | plain PyTorch | SACLoss - plain | fused - plain |")
+    print("|---|---|---|---|---|---|")
     for n in (4, 512):
         sub = batch[:n]
         for _ in range(3):  # warm-up
             torchrl_update(sub)
+            sac_update(_Fused, sub)
             plain_update(n)
-        ours, ref = [], []
+        ours, fus, ref = [], [], []
         for _ in range(a.rounds):  # interleaved
             ours.append(median_ms(lambda: torchrl_update(sub), a.updates))
+            fus.append(median_ms(lambda: sac_update(_Fused, sub), a.updates))
             ref.append(median_ms(lambda: plain_update(n), a.updates))
-        o, r = sorted(ours)[len(ours) // 2], sorted(ref)[len(ref) // 2]
-        print(f"| {n} | {o:.1f} | {r:.1f} | {o - r:+.1f} |")
+        o, f, r = (sorted(x)[len(x) // 2] for x in (ours, fus, ref))
+        print(f"| {n} | {o:.1f} | {f:.1f} | {r:.1f} | {o - r:+.1f} | {f - r:+.1f} |")
 
 
 if __name__ == "__main__":

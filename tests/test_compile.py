@@ -53,6 +53,55 @@ def test_the_compiled_update_gives_the_eager_losses_and_parameters_on_a_fixed_ba
     assert compiled.stepper.updates == 2 and compiled.stepper.loss_function(compiled.trainer) is not compiled.trainer.compute_loss
 
 
+@pytest.mark.parametrize("extra", [
+    [],
+    ["network.critic_layer_norm=true"],
+    ["value.mc_bound=heuristic"],
+    ["value.n_step=3"],
+    ["+preset=imitate"],
+    ["compile.update=true"],
+])
+def test_the_fused_sac_loss_gives_sac_losses_and_parameters_on_a_fixed_batch(tmp_path, extra):
+    from torchrl.objectives import SACLoss
+
+    from torchrl_sherpa.objectives import FusedSACLoss
+
+    eager = _run(tmp_path, "eager", *[e for e in extra if not e.startswith("compile")])
+    fused = _run(tmp_path, "fused", "compile.fused=true", *extra)
+    inner = getattr(fused.loss, "loss", fused.loss)  # +preset=imitate wraps it
+    assert isinstance(inner, FusedSACLoss) and type(getattr(eager.loss, "loss", eager.loss)) is SACLoss
+    assert fused.loss.state_dict().keys() == eager.loss.state_dict().keys()  # a resume may switch it
+    batch = _batch(eager)
+    batch["next", "mc_return"] = torch.where(batch["relay_source"].bool(), -torch.rand(batch.shape[0], 1), float("-inf"))
+    batch["steps_to_next_obs"] = torch.randint(1, 4, (batch.shape[0], 1))
+    with inductor_config.patch(fallback_random=True):
+        _same(_steps(eager, batch), _steps(fused, batch))
+    if not extra:
+        fused.trainer.train()  # end to end, through the trainer's stepper
+        assert fused.stepper.updates > 0
+
+
+@pytest.mark.parametrize("overrides, why", [
+    (["method=td3_her"], "td3_her trains TD3"),
+    (["network.num_critics=3"], "uses REDQLoss (network.num_critics=3)"),
+    (["method=gail"], "gail builds its own loss"),
+])
+def test_the_fused_loss_is_refused_where_it_has_no_form(overrides, why):
+    with pytest.raises(ValueError, match=r"compile.fused=true computes SAC's twin-critic loss") as err:
+        validate_config(make_config(["env.task=FetchReach-v4", "compile.fused=true", *overrides]))
+    assert why in str(err.value)
+
+
+def test_stacked_forward_names_a_layer_it_has_no_form_for():
+    from tensordict import TensorDict
+
+    from torchrl_sherpa.objectives import stacked_forward
+
+    net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Dropout(), torch.nn.Linear(4, 1))
+    with pytest.raises(TypeError, match="no stacked form for Dropout"):
+        stacked_forward(net, TensorDict.from_module(net).expand(2).clone(), torch.zeros(5, 3))
+
+
 def test_cudagraphs_and_a_cadenced_nan_check_run_on_cpu_and_match_eager(tmp_path):
     eager = _run(tmp_path, "eager")
     batch = _batch(eager)
@@ -97,7 +146,7 @@ def test_a_resume_may_switch_the_speed_options_but_not_the_method():
     from torchrl_sherpa.training.rundir import ResumeRefused, config_changes, refuse_unsafe
 
     old = make_config(["env.task=FetchReach-v4"])
-    new = make_config(["env.task=FetchReach-v4", "compile.update=true", "compile.check_every=8"])
+    new = make_config(["env.task=FetchReach-v4", "compile.update=true", "compile.check_every=8", "compile.fused=true"])
     refuse_unsafe(config_changes(old, new), "resume")  # no error
     with pytest.raises(ResumeRefused, match="optim.lr"):
         refuse_unsafe(config_changes(old, make_config(["env.task=FetchReach-v4", "optim.lr=1e-4"])), "resume")

@@ -1,16 +1,23 @@
-"""Loss modules around TorchRL's: RLingua's imitation-regularised actor loss (optionally Q-filtered)."""
+"""Loss modules around TorchRL's: RLingua's imitation-regularised actor loss (optionally Q-filtered),
+and SAC's loss computed on plain tensors (``compile.fused``)."""
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import LossModule
+from torchrl.modules import MLP
+from torchrl.modules.distributions.utils import rsample_and_log_prob
+from torchrl.objectives import LossModule, SACLoss
+from torchrl.objectives.utils import distance_loss
 
+from torchrl_sherpa.normalization import NormalizedQNet, RunningNorm
 from torchrl_sherpa.relay import HEURISTIC
 
-__all__ = ["ImitationRegularizedLoss", "WrappingLoss"]
+__all__ = ["FusedSACLoss", "ImitationRegularizedLoss", "WrappingLoss", "stacked_forward"]
 
 
 class WrappingLoss(LossModule):
@@ -191,3 +198,156 @@ class ImitationRegularizedLoss(WrappingLoss):
         out.set("imitation_fraction", frac.detach())
         out.set("imitation_weight", self.current_weight.detach().clone())
         return out
+
+
+_ACTIVATION_TYPES = (nn.ReLU, nn.Tanh, nn.ELU, nn.SiLU, nn.Identity)
+
+
+def stacked_forward(module: nn.Module, params: TensorDictBase, *inputs: torch.Tensor) -> torch.Tensor:
+    """``module`` evaluated at K stacked parameter sets at once: ``params`` holds ``module``'s
+    parameters and buffers with a leading dimension K (as a TorchRL loss stacks its critics),
+    each input is ``[B, d]`` (the same for every member) or ``[K, B, d]``, and the result is
+    ``[K, B, out]``. A ``Linear`` is one batched matmul (``baddbmm``) for all K members, so an
+    ensemble costs one op a layer, not K. It knows the layers the project's critics are made of
+    (``Linear``, ``LayerNorm``, the activations, :class:`~torchrl_sherpa.normalization.RunningNorm`,
+    :class:`~torchrl_sherpa.normalization.NormalizedQNet`, TorchRL's ``MLP``, ``nn.Sequential``) and
+    raises ``TypeError`` naming any other.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> net = nn.Sequential(nn.Linear(3, 4), nn.ReLU(), nn.Linear(4, 1))
+        >>> params = TensorDict.from_module(net).expand(2).clone()
+        >>> x = torch.randn(5, 3)
+        >>> torch.allclose(stacked_forward(net, params, x)[1], net(x), atol=1e-6)
+        True
+    """
+    if isinstance(module, TensorDictModuleBase) and hasattr(module, "module"):
+        return stacked_forward(module.module, params.get("module"), *inputs)
+    if isinstance(module, NormalizedQNet):
+        obs, action = inputs
+        x = stacked_forward(module.norm, params.get("norm"), obs)
+        return stacked_forward(module.mlp, params.get("mlp"), torch.cat([x, action.expand(*x.shape[:-1], action.shape[-1])], -1))
+    if len(inputs) > 1:
+        if not isinstance(module, MLP):
+            raise TypeError(f"stacked_forward: {type(module).__name__} takes one input, got {len(inputs)}.")
+        k = max((t.shape[0] for t in inputs if t.dim() == 3), default=None)
+        shape = (k, inputs[0].shape[-2]) if k is not None else inputs[0].shape[:-1]
+        inputs = (torch.cat([t.expand(*shape, t.shape[-1]) for t in inputs], -1),)
+    (x,) = inputs
+    if isinstance(module, nn.Sequential):  # TorchRL's MLP is one
+        for name, child in module.named_children():
+            x = stacked_forward(child, params.get(name), x) if name in params.keys() else stacked_forward(child, None, x)
+        return x
+    if isinstance(module, nn.Linear):
+        weight, bias = params.get("weight"), params.get("bias", None)
+        if x.dim() == 2:
+            x = x.expand(weight.shape[0], *x.shape)
+        if bias is None:
+            return torch.bmm(x, weight.transpose(-1, -2))
+        return torch.baddbmm(bias.unsqueeze(-2), x, weight.transpose(-1, -2))
+    if isinstance(module, nn.LayerNorm):
+        y = F.layer_norm(x, module.normalized_shape, None, None, module.eps)
+        if params is not None and "weight" in params.keys():
+            y = y * params.get("weight").unsqueeze(-2)
+        if params is not None and "bias" in params.keys():
+            y = y + params.get("bias").unsqueeze(-2)
+        return y
+    if isinstance(module, RunningNorm):
+        mean, var = params.get("mean").unsqueeze(-2), params.get("var").unsqueeze(-2)
+        return ((x - mean) / torch.sqrt(var + module.eps)).clamp(-module.clip, module.clip)
+    if isinstance(module, _ACTIVATION_TYPES) and params is None:
+        return module(x)
+    raise TypeError(f"stacked_forward: no stacked form for {type(module).__name__} (known: Linear, LayerNorm, "
+                    "ReLU/Tanh/ELU/SiLU, RunningNorm, NormalizedQNet, MLP, nn.Sequential).")
+
+
+class FusedSACLoss(SACLoss):
+    """TorchRL's :class:`~torchrl.objectives.SACLoss` (v2: critics, learned α, no value
+    network) with its forward computed on plain tensors (``compile.fused=true``).
+
+    Same parameters, state dict, value estimator and outputs as ``SACLoss``, and the same
+    arithmetic in the same order (the next action is drawn before the actor's, as there): what
+    it leaves out is the per-update TensorDict plumbing around it. The critic ensemble runs as
+    one batched matmul per layer over all its members (:func:`stacked_forward`) instead of a
+    ``vmap`` over TensorDict modules; the actor's network runs on the observation tensor
+    directly (its own parameters, which the loss shares). The TD target still goes through
+    ``value_estimator.value_estimate``, so the TD(0), n-step (``steps_to_next_obs``) and
+    Monte-Carlo-bound estimators (:func:`~torchrl_sherpa.returns.add_mc_bound`) apply as they do
+    to ``SACLoss``. ``tests/test_compile.py`` checks that it gives ``SACLoss``'s losses and
+    gradients on a fixed batch, with every critic option. It refuses, at construction, what it
+    has no form for: SAC v1 (a value network), ``skip_done_states``, an actor other than a
+    tanh-Gaussian ``ProbabilisticActor`` over one input, and critic layers
+    :func:`stacked_forward` does not know.
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_sac_loss
+        >>> env = make_env("FetchReach-v4")
+        >>> loss = make_sac_loss(make_sac_actor(env, (32,)), make_qvalue(env, (32,)), fused=True)
+        >>> out = loss(env.rollout(8))
+        >>> sorted(k for k in out.keys() if k.startswith("loss"))
+        ['loss_actor', 'loss_alpha', 'loss_qvalue']
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        if self._version != 2 or self.skip_done_states:
+            raise ValueError("FusedSACLoss computes SAC v2 without skip_done_states: "
+                             f"got a value network={self._version == 1}, skip_done_states={self.skip_done_states}.")
+        seq = self.actor_network
+        first, prob = seq.module[0], seq.module[-1]
+        if len(seq.module) != 2 or len(first.in_keys) != 1 or list(prob.dist_keys) != ["loc", "scale"]:
+            raise ValueError("FusedSACLoss needs a ProbabilisticActor of one module over one input key that writes "
+                             f"loc and scale (got in_keys={list(first.in_keys)}, dist_keys={list(prob.dist_keys)}).")
+        self._obs_key = first.in_keys[0]
+        self._check_critic(self.qvalue_network.module)  # every critic layer must have a stacked form
+
+    def _check_critic(self, module: nn.Module) -> None:
+        known = (nn.Sequential, nn.Linear, nn.LayerNorm, RunningNorm, NormalizedQNet) + _ACTIVATION_TYPES
+        for m in module.modules():
+            if not isinstance(m, known):
+                raise TypeError(f"FusedSACLoss: no stacked form for the critic's {type(m).__name__} "
+                                "(use compile.fused=false).")
+
+    def _policy(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action and its log-probability, ``[B, A]`` and ``[B]``."""
+        seq = self.actor_network
+        prob = seq.module[-1]
+        with self.actor_network_params.to_module(seq, preserve_module_state=False):
+            loc, scale = seq.module[0].module(obs)
+        dist = prob.distribution_class(loc=loc, scale=scale, **prob.distribution_kwargs)
+        return rsample_and_log_prob(dist)
+
+    def _critics(self, params: TensorDictBase, *inputs: torch.Tensor) -> torch.Tensor:
+        return stacked_forward(self.qvalue_network, params, *inputs).squeeze(-1)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        keys = self.tensor_keys
+        q_keys = list(self.qvalue_network.in_keys)
+        if q_keys[-1] != keys.action:
+            raise KeyError(f"FusedSACLoss: the critic's last in_key must be the action {keys.action!r}, got {q_keys}.")
+        weights = self._maybe_get_priority_weight(tensordict)
+        alpha = self._alpha
+        nxt = tensordict.get("next")
+        with torch.no_grad():
+            next_action, next_log_prob = self._policy(nxt.get(self._obs_key))
+            q_next = self._critics(self.target_qvalue_network_params, *[nxt.get(k) for k in q_keys[:-1]], next_action)
+            next_value = (q_next - alpha * next_log_prob).min(0)[0].unsqueeze(-1)
+            td = tensordict.clone(False)
+            td.set(("next", self.value_estimator.tensor_keys.value), next_value)
+            target = self.value_estimator.value_estimate(td).squeeze(-1)
+        states = [tensordict.get(k) for k in q_keys[:-1]]
+        pred = self._critics(self.qvalue_network_params, *states, tensordict.get(keys.action))
+        loss_q = distance_loss(pred, target.expand_as(pred), loss_function=self.loss_function).sum(0)
+        action, log_prob = self._policy(tensordict.get(self._obs_key))
+        min_q = self._critics(self._cached_detached_qvalue_params, *states, action).min(0)[0]
+        loss_actor = alpha * log_prob - min_q
+        loss_alpha = self._alpha_loss(log_prob.detach())
+        tensordict.set(keys.priority, (pred - target).abs().detach().max(0)[0])
+        return TensorDict({
+            "loss_actor": self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights),
+            "loss_qvalue": self._reduce_loss(loss_q, tensordict=tensordict, weights=weights),
+            "loss_alpha": self._reduce_loss(loss_alpha, tensordict=tensordict, weights=weights),
+            "alpha": alpha,
+            "entropy": -log_prob.detach().mean(),
+        }, batch_size=[])

@@ -1,5 +1,8 @@
 """The update's speed options: ``torch.compile``, CUDA graphs, and a NaN guard without a host sync.
 
+``compile.fused=true`` builds SAC's loss as :class:`~torchrl_sherpa.objectives.FusedSACLoss`:
+``SACLoss``'s parameters, estimator and arithmetic without its per-update TensorDict plumbing, the
+critic ensemble run as one batched matmul a layer (SAC methods with twin critics; refused otherwise).
 ``compile.update=true`` runs the loss forward through :func:`torch.compile` (its backward is
 compiled with it, by AOTAutograd); Adam stays PyTorch's (fused where the device has it).
 ``compile.cudagraphs=true`` captures the whole update (forward, backward, Adam step) as one CUDA
@@ -45,6 +48,8 @@ COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotu
 class CompileConfig:
     """Speed options for the update (each off by default; none changes what is computed)."""
 
+    #: SAC's loss on plain tensors (FusedSACLoss: the critics as one batched matmul a layer, no TensorDict plumbing)
+    fused: bool = False
     update: bool = False  #: the loss forward (and with it its backward) through torch.compile
     mode: Optional[str] = None  #: torch.compile's mode: null | default | reduce-overhead | max-autotune | max-autotune-no-cudagraphs
     #: forward, backward and Adam step as one CUDA graph (tensordict CudaGraphModule; eager off CUDA)

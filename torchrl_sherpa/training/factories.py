@@ -24,6 +24,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_sherpa.envs import POLICY_OBS_KEY
 from torchrl_sherpa.normalization import NormalizedQNet, RunningNorm
+from torchrl_sherpa.objectives import FusedSACLoss
 from torchrl_sherpa.training.collection import make_collector  # noqa: F401  (its old home)
 from torchrl_sherpa.training.loggers import make_logger  # noqa: F401  (its old home)
 
@@ -154,8 +155,10 @@ def make_sac_loss(
     gamma: float = 0.98,
     alpha_init: float = 1.0,
     target_entropy: float | str = "auto",
+    fused: bool = False,
 ) -> SACLoss:
-    """:class:`~torchrl.objectives.SACLoss` with twin Q and learned α (the *learned* actor, not the relay).
+    """:class:`~torchrl.objectives.SACLoss` with twin Q and learned α (the *learned* actor, not the relay);
+    ``fused=True``: :class:`~torchrl_sherpa.objectives.FusedSACLoss`, the same loss on plain tensors.
 
     Examples:
         >>> from torchrl_sherpa.envs import make_env
@@ -164,7 +167,7 @@ def make_sac_loss(
         >>> loss.num_qvalue_nets
         2
     """
-    loss = SACLoss(
+    loss = (FusedSACLoss if fused else SACLoss)(
         actor_network=actor,
         qvalue_network=qvalue,
         num_qvalue_nets=2,

@@ -43,7 +43,7 @@ RESUME_SAFE_KEYS = (
     "checkpoint.keep", "logger.backend", "logger.project", "logger.exp_name", "logger.log_interval",
     "logger.init_timeout", "logger.group", "logger.tags", "logger.job_type",
     # the update's speed options compute the same update (tests/test_compile.py)
-    "compile.update", "compile.mode", "compile.cudagraphs", "compile.warmup", "compile.check_every",
+    "compile.fused", "compile.update", "compile.mode", "compile.cudagraphs", "compile.warmup", "compile.check_every",
     # where the envs step (a worker or this process), not what is collected or computed
     "collector.asynchronous",
 )
