@@ -10,15 +10,16 @@ and one update by kind of op (matmul, element-wise, plumbing, optimizer, Python 
     python benchmarks/throughput.py --task FetchPush-v4 --steps 1500
     python benchmarks/throughput.py --compile --device cuda   # the run's compile.update=true, on a GPU
     python benchmarks/throughput.py --asynchronous            # adds collector.asynchronous=true
-    python benchmarks/throughput.py --fused --asynchronous    # our loops with compile.fused=true
+    python benchmarks/throughput.py --unfused                 # our loops with TorchRL's SACLoss (compile.fused=false)
 
 ``--compile`` runs our loop with ``compile.update=true`` and adds the isolated update eager vs
 compiled, interleaved on one batch (``compiled_update``); ``--device`` puts our networks and SB3's
 on that device (the envs stay on the CPU). ``--asynchronous`` adds our loop with
 ``collector.asynchronous=true`` (envs, relay and heuristic in a worker process, overlapping the
 updates), same settings otherwise; its in-loop "collector_and_rest" is then the learner's wait.
-``--fused`` builds our loss as ``FusedSACLoss`` (``compile.fused=true``) in every loop of ours; its
-update beside ``SACLoss``'s on one batch is ``benchmarks/update_overhead.py``'s table.
+Our loss is ``FusedSACLoss`` (``compile.fused=auto``, the default); ``--unfused`` builds TorchRL's
+``SACLoss`` in every loop of ours instead. The two updates side by side on one batch are
+``benchmarks/update_overhead.py``'s table.
 
 Needs the ``bench`` extra (``pip install -e .[bench]``).
 """
@@ -348,10 +349,10 @@ def main() -> None:
     p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:<n> (our networks and SB3's)")
     p.add_argument("--compile", action="store_true", help="our loop with compile.update=true, plus eager vs compiled")
     p.add_argument("--asynchronous", action="store_true", help="also our loop with collector.asynchronous=true")
-    p.add_argument("--fused", action="store_true", help="our loops with compile.fused=true (FusedSACLoss)")
+    p.add_argument("--unfused", action="store_true", help="our loops with compile.fused=false (TorchRL's SACLoss)")
     a = p.parse_args()
     overrides = [f"device={a.device}", *(["compile.update=true"] if a.compile else []),
-                 *(["compile.fused=true"] if a.fused else [])]
+                 *(["compile.fused=false"] if a.unfused else [])]
     r_ours = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch, overrides=overrides)
     run = r_ours.pop("run")
     compiled = compiled_update(run) if a.compile else None
@@ -368,7 +369,7 @@ def main() -> None:
     r_sb3 = sb3(a.task, a.steps, a.learning_starts, device=a.device)
     ratio = r_ours["steps_per_s"] / r_sb3["steps_per_s"]
     out = {
-        "task": a.task, "steps": a.steps, "device": a.device, "compile": a.compile, "fused": a.fused,
+        "task": a.task, "steps": a.steps, "device": a.device, "compile": a.compile, "fused": not a.unfused,
         "compiled_update": compiled,
         "machine": f"{platform.processor() or platform.machine()}, "
         f"{torch.get_num_threads()} torch threads", "torch": torch.__version__,
@@ -385,7 +386,7 @@ def main() -> None:
                    async_ratio=r_async["steps_per_s"] / r_sb3["steps_per_s"])
     loop_ms = 1e3 / r_ours["steps_per_s"]
     print(f"torchrl_sherpa SHERPA: {r_ours['steps_per_s']:.1f} env-steps/s ({loop_ms:.1f} ms/step)"
-          + (" [compile.fused=true]" if a.fused else ""))
+          + (" [compile.fused=false]" if a.unfused else ""))
     print(f"SB3 SAC+HER:           {r_sb3['steps_per_s']:.1f} env-steps/s")
     print(f"ratio ours/SB3:        {ratio:.2f}x")
     if r_async is not None:

@@ -99,6 +99,7 @@ def main() -> None:
             f"env.task={a.task}", "collector.total_frames=2000", "collector.learning_starts=1000",
             "collector.frames_per_batch=1000", "eval.every_frames=100000000", "eval.episodes=1",
             "eval.num_envs=1", "checkpoint.every_frames=100000000", "logger.backend=none", "progress_bar=false",
+            "compile.fused=false",  # the run's loss is TorchRL's SACLoss; the fused one is built beside it
         ])
     run = build_run(cfg, tempfile.mkdtemp())
     for data in run.trainer.collector:  # one batch of 1,000 frames into D_H / D_RL

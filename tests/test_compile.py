@@ -66,7 +66,7 @@ def test_the_fused_sac_loss_gives_sac_losses_and_parameters_on_a_fixed_batch(tmp
 
     from torchrl_sherpa.objectives import FusedSACLoss
 
-    eager = _run(tmp_path, "eager", *[e for e in extra if not e.startswith("compile")])
+    eager = _run(tmp_path, "eager", "compile.fused=false", *[e for e in extra if not e.startswith("compile")])
     fused = _run(tmp_path, "fused", "compile.fused=true", *extra)
     inner = getattr(fused.loss, "loss", fused.loss)  # +preset=imitate wraps it
     assert isinstance(inner, FusedSACLoss) and type(getattr(eager.loss, "loss", eager.loss)) is SACLoss
@@ -90,6 +90,17 @@ def test_the_fused_loss_is_refused_where_it_has_no_form(overrides, why):
     with pytest.raises(ValueError, match=r"compile.fused=true computes SAC's twin-critic loss") as err:
         validate_config(make_config(["env.task=FetchReach-v4", "compile.fused=true", *overrides]))
     assert why in str(err.value)
+
+
+@pytest.mark.parametrize("overrides, expected", [
+    ([], "FusedSACLoss"), (["compile.fused=false"], "SACLoss"), (["network.num_critics=3"], "REDQLoss"),
+    (["method=td3_her"], "TD3Loss"), (["method=rlingua"], "TD3Loss"), (["method=rlingua", "rlingua.base=sac"], "FusedSACLoss"),
+])
+def test_compile_fused_auto_fuses_the_sac_loss_wherever_it_has_a_form(tmp_path, overrides, expected):
+    run = _run(tmp_path, "auto", *overrides)
+    assert type(run.extras["parts"].base_loss).__name__ == expected
+    with pytest.raises(ValueError, match="compile.fused='maybe': use auto, true or false"):
+        validate_config(make_config(["env.task=FetchReach-v4", "compile.fused=maybe"]))
 
 
 def test_stacked_forward_names_a_layer_it_has_no_form_for():
@@ -150,3 +161,39 @@ def test_a_resume_may_switch_the_speed_options_but_not_the_method():
     refuse_unsafe(config_changes(old, new), "resume")  # no error
     with pytest.raises(ResumeRefused, match="optim.lr"):
         refuse_unsafe(config_changes(old, make_config(["env.task=FetchReach-v4", "optim.lr=1e-4"])), "resume")
+
+
+# -- the GPU path's replay option, on CPU ----------------------------------------------------------
+
+def test_the_replay_stores_where_replay_buffer_device_says(tmp_path):
+    from types import SimpleNamespace
+
+    from torchrl_sherpa.replay import make_source_buffers
+    from torchrl_sherpa.training.methods import storage_device
+
+    def ctx(value, device):
+        return SimpleNamespace(cfg=make_config([f"replay_buffer.device={value}"]), device=torch.device(device))
+
+    # auto follows the run's training device (meta stands in for a GPU here), an explicit one is kept
+    assert storage_device(ctx("auto", "meta")) == torch.device("meta")
+    assert storage_device(ctx("cpu", "meta")) == torch.device("cpu")
+    assert all(b.storage.device == torch.device("meta") for b in make_source_buffers(10, device="meta"))
+    run = _run(tmp_path, "split", "replay_buffer.device=auto")
+    batch = _batch(run)
+    run.replay.extend(batch)
+    assert [str(b.storage.device) for b in run.replay.buffers().values()] == ["cpu", "cpu"]
+    assert run.replay.sample().device == torch.device("cpu")
+    her = _run(tmp_path, "her", "method=sac_her", "replay_buffer.device=auto")
+    assert her.replay.buffer.storage.device == torch.device("cpu")
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["replay_buffer.device=cuda:99" if torch.cuda.is_available() else "replay_buffer.device=cuda"],
+     "replay_buffer.device='cuda"),
+    (["replay_buffer.device=tpu"], "replay_buffer.device='tpu' is no device"),
+    (["method=bc", "replay_buffer.device=auto"], "bc's demonstration replay (DemoReplay) stores on the CPU"),
+])
+def test_a_replay_device_that_cannot_be_used_is_refused_naming_the_field(overrides, message):
+    with pytest.raises(ValueError) as err:
+        validate_config(make_config(["env.task=FetchReach-v4", *overrides]))
+    assert message in str(err.value)

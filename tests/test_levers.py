@@ -19,6 +19,7 @@ from torchrl_sherpa.heuristics import make_heuristic
 from torchrl_sherpa.relay import ACTOR, HEURISTIC, RelayPolicy
 from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
 from torchrl_sherpa.returns import MC_RETURN_KEY, MCBoundTD0Estimator, SegmentReturns, add_mc_bound, segment_returns
+from torchrl_sherpa.objectives import FusedSACLoss
 from torchrl_sherpa.screening import first_reach
 from torchrl_sherpa.sweep import method_label_yaml, parse_method_label
 from torchrl_sherpa.training import train
@@ -52,7 +53,8 @@ def test_method_sherpa_defaults_are_the_papers_reading():
     assert cfg.replay_buffer.batch_size == 512 and cfg.optim.utd_ratio == 1.0 and not cfg.phase_reward
     env = make_env("FetchReach-v4")
     _, base, loss, _ = make_actor_and_losses(make_config(["network.hidden=[8]", "network.obs_norm=false"]), env)
-    assert type(base) is SACLoss and loss is base and base.num_qvalue_nets == 2
+    # compile.fused=auto: SACLoss's arithmetic on plain tensors (tests/test_compile.py: the same losses)
+    assert type(base) is FusedSACLoss and isinstance(base, SACLoss) and loss is base and base.num_qvalue_nets == 2
     assert type(base.value_estimator) is TD0Estimator  # no bound on the target
     assert not any(isinstance(m, torch.nn.LayerNorm) for m in base.qvalue_network.modules())
 

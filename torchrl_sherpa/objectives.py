@@ -291,6 +291,8 @@ class FusedSACLoss(SACLoss):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
+        if self.reduction not in ("mean", "sum"):
+            raise ValueError(f"FusedSACLoss reduces its losses (mean or sum), got reduction={self.reduction!r}.")
         if self._version != 2 or self.skip_done_states:
             raise ValueError("FusedSACLoss computes SAC v2 without skip_done_states: "
                              f"got a value network={self._version == 1}, skip_done_states={self.skip_done_states}.")

@@ -1,8 +1,10 @@
 """The update's speed options: ``torch.compile``, CUDA graphs, and a NaN guard without a host sync.
 
-``compile.fused=true`` builds SAC's loss as :class:`~torchrl_sherpa.objectives.FusedSACLoss`:
+``compile.fused`` (``auto``, the default) builds SAC's loss as :class:`~torchrl_sherpa.objectives.FusedSACLoss`:
 ``SACLoss``'s parameters, estimator and arithmetic without its per-update TensorDict plumbing, the
-critic ensemble run as one batched matmul a layer (SAC methods with twin critics; refused otherwise).
+critic ensemble run as one batched matmul a layer. ``auto`` uses it wherever it has a form (the
+online SAC methods' twin-critic loss) and TorchRL's loss elsewhere (TD3, REDQ, the IL methods);
+``true`` refuses those, ``false`` always builds TorchRL's ``SACLoss``.
 ``compile.update=true`` runs the loss forward through :func:`torch.compile` (its backward is
 compiled with it, by AOTAutograd); Adam stays PyTorch's (fused where the device has it).
 ``compile.cudagraphs=true`` captures the whole update (forward, backward, Adam step) as one CUDA
@@ -30,7 +32,7 @@ Examples:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 import torch
 from omegaconf import DictConfig
@@ -48,8 +50,9 @@ COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotu
 class CompileConfig:
     """Speed options for the update (each off by default; none changes what is computed)."""
 
-    #: SAC's loss on plain tensors (FusedSACLoss: the critics as one batched matmul a layer, no TensorDict plumbing)
-    fused: bool = False
+    #: auto | true | false: SAC's loss on plain tensors (FusedSACLoss: the critics as one batched matmul a
+    #: layer, no TensorDict plumbing; the same losses). auto: wherever it has a form (SAC's twin critics)
+    fused: Any = "auto"
     update: bool = False  #: the loss forward (and with it its backward) through torch.compile
     mode: Optional[str] = None  #: torch.compile's mode: null | default | reduce-overhead | max-autotune | max-autotune-no-cudagraphs
     #: forward, backward and Adam step as one CUDA graph (tensordict CudaGraphModule; eager off CUDA)
@@ -62,6 +65,8 @@ class CompileConfig:
 def check_compile(cfg: DictConfig) -> None:
     """Refuses a ``compile`` section that cannot run, naming the field."""
     c = cfg.compile
+    if c.fused != "auto" and not isinstance(c.fused, bool):
+        raise ValueError(f"compile.fused={c.fused!r}: use auto, true or false.")
     if c.mode not in COMPILE_MODES:
         raise ValueError(f"compile.mode={c.mode!r}: use null or one of {', '.join(COMPILE_MODES[1:])}.")
     if (c.cudagraphs or c.check_every > 1) and cfg.optim.on_nonfinite != "raise":

@@ -137,6 +137,8 @@ class ReplayBufferConfig:
     batch_size: int = _r(512, 1)
     #: loss: keep only what the loss reads (+ relay_source) | all: every collected entry
     store: str = "loss"
+    #: cpu | auto (the run's training device) | cuda | cuda:<n>: where D_H/D_RL (or HER's buffer) store
+    device: str = "cpu"
 
 
 @dataclass
@@ -321,8 +323,8 @@ def check_stop_at(stop_at) -> None:
         raise ValueError(f"eval.stop_at_success={stop_at!r}: use a success rate in [0, 1] or null.")
 
 
-def check_device(device: str) -> None:
-    """``device``: ``cpu``, ``auto``, or a CUDA device this machine has."""
+def check_device(device: str, field: str = "device") -> None:
+    """``device`` (the config field ``field``): ``cpu``, ``auto``, or a CUDA device this machine has."""
     import torch
 
     if device in ("cpu", "auto"):
@@ -330,14 +332,14 @@ def check_device(device: str) -> None:
     try:
         dev = torch.device(device)
     except RuntimeError as err:
-        raise ValueError(f"device={device!r} is no device ({err}); use cpu, cuda, cuda:<n> or auto.") from None
+        raise ValueError(f"{field}={device!r} is no device ({err}); use cpu, cuda, cuda:<n> or auto.") from None
     if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device={device!r}: CUDA is not available here (torch {torch.__version__}, "
-                         "torch.cuda.is_available() is False); use device=cpu or device=auto.")
+        raise ValueError(f"{field}={device!r}: CUDA is not available here (torch {torch.__version__}, "
+                         f"torch.cuda.is_available() is False); use {field}=cpu or {field}=auto.")
     if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
-        raise ValueError(f"device={device!r}: this machine has {torch.cuda.device_count()} CUDA device(s).")
+        raise ValueError(f"{field}={device!r}: this machine has {torch.cuda.device_count()} CUDA device(s).")
     if dev.type not in ("cpu", "cuda"):
-        raise ValueError(f"device={device!r}: use cpu, cuda, cuda:<n> or auto.")
+        raise ValueError(f"{field}={device!r}: use cpu, cuda, cuda:<n> or auto.")
 
 
 def resolve_device(device: str):
@@ -360,6 +362,7 @@ def validate_config(cfg: DictConfig) -> None:
     method = get_method(cfg.method)  # ValueError naming known methods
     check_ranges(cfg)
     check_device(cfg.device)
+    check_device(cfg.replay_buffer.device, "replay_buffer.device")
     check_compile(cfg)
     if any(int(h) < 1 for h in cfg.network.hidden):
         raise ValueError(f"network.hidden={list(cfg.network.hidden)}: every layer needs >= 1 unit.")

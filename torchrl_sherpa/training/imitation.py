@@ -249,6 +249,9 @@ def demo_replay(ctx: BuildContext, base_loss) -> DemoReplay:
 
 
 def _check_il(cfg: DictConfig) -> None:
+    if cfg.replay_buffer.device != "cpu":
+        raise ValueError(f"replay_buffer.device={cfg.replay_buffer.device!r}: {cfg.method}'s demonstration replay "
+                         "(DemoReplay) stores on the CPU; use replay_buffer.device=cpu (each batch still moves to device).")
     if cfg.optim.target_update not in ("auto",) and get_target(cfg.method) == "none":
         raise ValueError(f"optim.target_update={cfg.optim.target_update!r}: method={cfg.method} has no target "
                          "network; leave it at auto.")

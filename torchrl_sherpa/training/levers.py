@@ -160,7 +160,7 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
     if float(cfg.bc.weight) > 0 and cfg.her.split_relabel == "all":
         raise ValueError("bc.weight > 0 with her.split_relabel=all would imitate the heuristic's actions under "
                          "hindsight goals it did not choose them for: use her.split_relabel=actor or off.")
-    if cfg.compile.fused and (method.agent_kind(cfg) != "sac" or method.make_loss is not None or uses_redq(cfg)):
+    if cfg.compile.fused is True and (method.agent_kind(cfg) != "sac" or method.make_loss is not None or uses_redq(cfg)):
         why = ("trains TD3" if method.agent_kind(cfg) != "sac" else "builds its own loss" if method.make_loss is not None
                else f"uses REDQLoss (network.num_critics={cfg.network.num_critics})")
         raise ValueError(f"compile.fused=true computes SAC's twin-critic loss on plain tensors; {method.name} {why}. "
@@ -188,7 +188,7 @@ def make_sac_family_loss(cfg: DictConfig, actor, qvalue) -> LossModule:
         loss.in_keys = [k for k in loss.in_keys if k != loss.tensor_keys.sample_log_prob]
     else:
         loss = make_sac_loss(actor, qvalue, gamma=cfg.optim.gamma, alpha_init=cfg.optim.alpha_init,
-                             fused=bool(cfg.compile.fused))
+                             fused=cfg.compile.fused in (True, "auto"))
     if cfg.value.mc_bound != "off":
         add_mc_bound(loss)
     return loss

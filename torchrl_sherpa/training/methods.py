@@ -134,10 +134,15 @@ def decaying_policy(ctx: BuildContext, actor, explore):
 
 # -- replay: (ctx, base_loss) -> buffer ------------------------------------------------------------
 
+def storage_device(ctx: BuildContext) -> torch.device:
+    """``replay_buffer.device``: where the replay stores (``auto``: the run's training device)."""
+    return torch.device(ctx.device if ctx.cfg.replay_buffer.device == "auto" else ctx.cfg.replay_buffer.device)
+
+
 def split_replay(ctx: BuildContext, base_loss: LossModule) -> SourceSplitReplayBuffer:
     """D_H / D_RL routed by ``relay_source``, sampled B/2 + B/2 (eq. 2-3, 6-8)."""
     cfg = ctx.cfg
-    d_h, d_rl = make_source_buffers(cfg.replay_buffer.size, generator=ctx.rb_generator)
+    d_h, d_rl = make_source_buffers(cfg.replay_buffer.size, device=storage_device(ctx), generator=ctx.rb_generator)
     return SourceSplitReplayBuffer(
         d_h, d_rl, cfg.replay_buffer.batch_size, learning_starts=cfg.collector.learning_starts,
         keys=[*base_loss.in_keys, *split_extra_keys(cfg)] if cfg.replay_buffer.store == "loss" else None,
@@ -151,7 +156,7 @@ def her_replay(ctx: BuildContext, base_loss: LossModule) -> HERReplay:
     return HERReplay.make(
         cfg.env.task, capacity=cfg.replay_buffer.size, batch_size=cfg.replay_buffer.batch_size,
         her_ratio=float(cfg.her.ratio), strategy=str(cfg.her.strategy),
-        learning_starts=cfg.collector.learning_starts, generator=ctx.rb_generator,
+        learning_starts=cfg.collector.learning_starts, device=storage_device(ctx), generator=ctx.rb_generator,
     )
 
 
