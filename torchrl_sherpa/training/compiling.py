@@ -48,7 +48,8 @@ COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotu
 
 @dataclass
 class CompileConfig:
-    """Speed options for the update (each off by default; none changes what is computed)."""
+    """Speed options for the update (the fused loss on where it applies, the others off by default; none
+    changes what is computed)."""
 
     #: auto | true | false: SAC's loss on plain tensors (FusedSACLoss: the critics as one batched matmul a
     #: layer, no TensorDict plumbing; the same losses). auto: wherever it has a form (SAC's twin critics)
