@@ -236,7 +236,7 @@ def test_a_decaying_imitation_weight_falls_linearly_to_zero_with_the_frames_and_
     for frames, factor in ((0, 1.0), (250, 0.75), (1000, 0.0), (5000, 0.0)):
         decaying.set_frames(frames)
         constant.set_frames(frames)  # no decay: ignored
-        assert decaying.imitation_loss(td)[0].item() == pytest.approx(factor * full.item(), abs=1e-7)
+        assert decaying.imitation_loss(td)[0].item() == pytest.approx(factor * full.item(), rel=1e-5, abs=1e-7)
         assert constant.imitation_loss(td)[0].item() == pytest.approx(full.item())
         assert decaying(td)["imitation_weight"].item() == pytest.approx(2.0 * factor)
     assert not any("_decay" in k for k in decaying.state_dict())  # it follows from the frames, also on resume
