@@ -201,6 +201,8 @@ class ImitationRegularizedLoss(WrappingLoss):
 
 
 _ACTIVATION_TYPES = (nn.ReLU, nn.Tanh, nn.ELU, nn.SiLU, nn.Identity)
+#: every module type :func:`stacked_forward` has a form for (TorchRL's MLP is an nn.Sequential)
+_STACKED_TYPES = (nn.Sequential, nn.Linear, nn.LayerNorm, RunningNorm, NormalizedQNet) + _ACTIVATION_TYPES
 
 
 def stacked_forward(module: nn.Module, params: TensorDictBase, *inputs: torch.Tensor) -> torch.Tensor:
@@ -263,14 +265,14 @@ def stacked_forward(module: nn.Module, params: TensorDictBase, *inputs: torch.Te
 
 class FusedSACLoss(SACLoss):
     """TorchRL's :class:`~torchrl.objectives.SACLoss` (v2: critics, learned α, no value
-    network) with its forward computed on plain tensors (``compile.fused=true``).
+    network) with its forward computed on plain tensors (``compile.fused``, ``auto`` by default).
 
     Same parameters, state dict, value estimator and outputs as ``SACLoss``, and the same
     arithmetic in the same order (the next action is drawn before the actor's, as there): what
     it leaves out is the per-update TensorDict plumbing around it. The critic ensemble runs as
     one batched matmul per layer over all its members (:func:`stacked_forward`) instead of a
     ``vmap`` over TensorDict modules; the actor's network runs on the observation tensor
-    directly (its own parameters, which the loss shares). The TD target still goes through
+    (inside ``actor_network_params.to_module``, as ``SACLoss`` does). The TD target still goes through
     ``value_estimator.value_estimate``, so the TD(0), n-step (``steps_to_next_obs``) and
     Monte-Carlo-bound estimators (:func:`~torchrl_sherpa.returns.add_mc_bound`) apply as they do
     to ``SACLoss``. ``tests/test_compile.py`` checks that it gives ``SACLoss``'s losses and
@@ -302,12 +304,13 @@ class FusedSACLoss(SACLoss):
             raise ValueError("FusedSACLoss needs a ProbabilisticActor of one module over one input key that writes "
                              f"loc and scale (got in_keys={list(first.in_keys)}, dist_keys={list(prob.dist_keys)}).")
         self._obs_key = first.in_keys[0]
-        self._check_critic(self.qvalue_network.module)  # every critic layer must have a stacked form
-
-    def _check_critic(self, module: nn.Module) -> None:
-        known = (nn.Sequential, nn.Linear, nn.LayerNorm, RunningNorm, NormalizedQNet) + _ACTIVATION_TYPES
-        for m in module.modules():
-            if not isinstance(m, known):
+        q_keys = list(self.qvalue_network.in_keys)
+        if q_keys[-1] != self.tensor_keys.action:
+            raise KeyError(f"FusedSACLoss: the critic's last in_key must be the action {self.tensor_keys.action!r}, "
+                           f"got {q_keys}.")
+        self._state_keys = q_keys[:-1]
+        for m in self.qvalue_network.module.modules():  # every critic layer must have a stacked form
+            if not isinstance(m, _STACKED_TYPES):
                 raise TypeError(f"FusedSACLoss: no stacked form for the critic's {type(m).__name__} "
                                 "(use compile.fused=false).")
 
@@ -325,20 +328,17 @@ class FusedSACLoss(SACLoss):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         keys = self.tensor_keys
-        q_keys = list(self.qvalue_network.in_keys)
-        if q_keys[-1] != keys.action:
-            raise KeyError(f"FusedSACLoss: the critic's last in_key must be the action {keys.action!r}, got {q_keys}.")
         weights = self._maybe_get_priority_weight(tensordict)
         alpha = self._alpha
         nxt = tensordict.get("next")
         with torch.no_grad():
             next_action, next_log_prob = self._policy(nxt.get(self._obs_key))
-            q_next = self._critics(self.target_qvalue_network_params, *[nxt.get(k) for k in q_keys[:-1]], next_action)
+            q_next = self._critics(self.target_qvalue_network_params, *[nxt.get(k) for k in self._state_keys], next_action)
             next_value = (q_next - alpha * next_log_prob).min(0)[0].unsqueeze(-1)
             td = tensordict.clone(False)
             td.set(("next", self.value_estimator.tensor_keys.value), next_value)
             target = self.value_estimator.value_estimate(td).squeeze(-1)
-        states = [tensordict.get(k) for k in q_keys[:-1]]
+        states = [tensordict.get(k) for k in self._state_keys]
         pred = self._critics(self.qvalue_network_params, *states, tensordict.get(keys.action))
         loss_q = distance_loss(pred, target.expand_as(pred), loss_function=self.loss_function).sum(0)
         action, log_prob = self._policy(tensordict.get(self._obs_key))
