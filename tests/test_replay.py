@@ -160,3 +160,64 @@ def test_the_recipe_stores_what_the_loss_reads(tmp_path):
     assert len(stored(run_all.replay.actor_buffer[:])) > 20
     with pytest.raises(ValueError, match="replay_buffer.store"):
         build_run(cfg_with(*TINY, "replay_buffer.store=some"), tmp_path / "bad")
+
+
+def _nested_batch(n, source, offset=0.0):
+    return TensorDict({
+        "observation": torch.arange(n).float().unsqueeze(-1).expand(n, 3) + offset,
+        "action": torch.randn(n, 2, generator=torch.Generator().manual_seed(n)),
+        "relay_source": torch.full((n, 1), source),
+        "next": {"observation": torch.arange(n).float().unsqueeze(-1).expand(n, 3) + offset + 1,
+                 "done": torch.arange(n).unsqueeze(-1) % 7 == 0},
+    }, [n])
+
+
+@pytest.mark.parametrize("k", [(256, 256), (3, 61), (0, 8)])
+def test_gathered_sample_is_the_concatenation_of_each_buffers_sample(k):
+    """The direct gather (B/2 + B/2 written into one batch, no cat) draws the same indices from
+    the same generators as sampling each buffer and concatenating, so the batches are equal."""
+    from torchrl_sherpa.replay import gather_sample
+
+    def filled():
+        rb = make_rb(512)
+        rb.heuristic_buffer.extend(_nested_batch(300, HEURISTIC))
+        rb.actor_buffer.extend(_nested_batch(200, 0, offset=1000.0))
+        return rb
+
+    fast, ref = filled(), filled()
+    got = gather_sample([(fast.heuristic_buffer, k[0]), (fast.actor_buffer, k[1])])
+    parts = [buf.sample(n) for buf, n in ((ref.heuristic_buffer, k[0]), (ref.actor_buffer, k[1])) if n]
+    want = torch.cat(parts, 0) if len(parts) > 1 else parts[0]
+    assert got is not None and got.batch_size == want.batch_size == torch.Size([sum(k)])
+    assert set(got.keys(True, True)) == set(want.keys(True, True))
+    for key in want.keys(True, True):
+        assert got.get(key).dtype == want.get(key).dtype
+        assert torch.equal(got.get(key), want.get(key)), key
+    # D_H rows first, then D_RL's
+    assert got["relay_source"].flatten().tolist() == [HEURISTIC] * k[0] + [0] * k[1]
+    # the trainer's sample takes this path and still splits exactly
+    rb = filled()
+    s = rb.sample()
+    assert rb.split_sizes() == (312, 200)  # D_RL holds 200 < 256: D_H fills the rest
+    assert int((s["relay_source"] == HEURISTIC).sum()) == 312
+
+
+def test_gathered_sample_falls_back_where_it_cannot_read_the_storage():
+    """A buffer with a sample transform is sampled as TorchRL samples it (the transform applies)."""
+    from torchrl.envs import Transform
+
+    from torchrl_sherpa.replay import gather_sample
+
+    class Shift(Transform):
+        def forward(self, td):
+            td.set("observation", td.get("observation") + 100.0)
+            return td
+
+    rb = make_rb(8)
+    rb.heuristic_buffer.extend(_nested_batch(10, HEURISTIC))
+    rb.actor_buffer.extend(_nested_batch(10, 0))
+    assert gather_sample([(rb.heuristic_buffer, 4), (rb.actor_buffer, 4)]) is not None
+    rb.actor_buffer.append_transform(Shift())
+    assert gather_sample([(rb.heuristic_buffer, 4), (rb.actor_buffer, 4)]) is None
+    obs = rb.sample()["observation"][:, 0]
+    assert bool((obs[:4] < 10).all()) and bool((obs[4:] >= 100).all())

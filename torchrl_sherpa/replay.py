@@ -5,14 +5,14 @@ from __future__ import annotations
 from typing import Any, Callable, Sequence
 
 import torch
-from tensordict import NestedKey, TensorDictBase
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer, TensorStorage
 from torchrl.data.replay_buffers.samplers import RandomSampler
 
 from torchrl_sherpa.episodes import EpisodeStager
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
 
-__all__ = ["SourceSplitReplayBuffer", "TrainerReplay", "make_source_buffers"]
+__all__ = ["SourceSplitReplayBuffer", "TrainerReplay", "gather_sample", "make_source_buffers"]
 
 
 def make_source_buffers(
@@ -34,6 +34,75 @@ def make_source_buffers(
         )
         out.append(rb)
     return out[0], out[1]
+
+
+def _gatherable(buffer: TensorDictReplayBuffer) -> bool:
+    """Whether :func:`gather_sample` can read ``buffer`` directly: a one-dimensional tensor
+    storage of a TensorDict, TorchRL's uniform sampler, no sample transform or unit."""
+    storage = getattr(buffer, "_storage", None)
+    return (
+        type(buffer) is TensorDictReplayBuffer
+        and isinstance(storage, TensorStorage)
+        and storage.initialized
+        and storage.ndim == 1
+        and isinstance(storage._storage, TensorDictBase)
+        and type(buffer._sampler) is RandomSampler
+        and getattr(buffer, "_sample_unit", None) is None
+        and (buffer._transform is None or len(buffer._transform) == 0)
+    )
+
+
+def gather_sample(parts: Sequence[tuple[TensorDictReplayBuffer, int]]) -> TensorDictBase | None:
+    """One batch of ``k`` uniform draws from each ``(buffer, k)``, in order, written straight into
+    the batch's tensors: one ``index_select`` per entry and part into its rows of a preallocated
+    tensor, so no part is built on its own and no ``torch.cat`` copies them (B/2 + B/2 without a
+    copy). The indices come from each buffer's own sampler and generator, so the batch is the one
+    ``torch.cat([buffer.sample(k) for buffer, k in parts])`` gives, with ``"index"`` the
+    concatenated storage indices as there. Returns ``None`` when a buffer is not a plain
+    TensorDict tensor storage with TorchRL's ``RandomSampler`` (no transform), or the parts'
+    entries differ: the caller then samples each buffer and concatenates.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> a, b = make_source_buffers(10)
+        >>> _ = a.extend(TensorDict({"x": torch.zeros(4, 2)}, [4]))
+        >>> _ = b.extend(TensorDict({"x": torch.ones(4, 2)}, [4]))
+        >>> gather_sample([(a, 2), (b, 3)])["x"][:, 0].tolist()
+        [0.0, 0.0, 1.0, 1.0, 1.0]
+    """
+    parts = [(buffer, int(k)) for buffer, k in parts if k > 0]
+    if not parts or not all(_gatherable(buffer) for buffer, _ in parts):
+        return None
+    sources = [buffer._storage._storage for buffer, _ in parts]
+    keys = list(sources[0].keys(True, True))
+    for src in sources[1:]:
+        if set(src.keys(True, True)) != set(keys) or any(
+            src.get(key).dtype != sources[0].get(key).dtype or src.get(key).shape[1:] != sources[0].get(key).shape[1:]
+            for key in keys
+        ):
+            return None
+    indices = []
+    for buffer, k in parts:
+        index, _ = buffer._sampler.sample(buffer._storage, k)
+        indices.append(index)
+    total = sum(k for _, k in parts)
+    device = sources[0].device
+    out = {}
+    for key in keys:
+        first = sources[0].get(key)
+        dest = torch.empty((total, *first.shape[1:]), dtype=first.dtype, device=first.device)
+        start = 0
+        for src, index, (_, k) in zip(sources, indices, parts):
+            tensor = src.get(key)
+            torch.index_select(tensor, 0, index.to(tensor.device), out=dest[start : start + k])
+            start += k
+        out[key] = dest
+    batch = TensorDict(batch_size=[total], device=device)
+    for key, value in out.items():
+        batch.set(key, value)
+    batch.set("index", torch.cat([index.to(batch.device or index.device) for index in indices]))
+    return batch
 
 
 class TrainerReplay:
@@ -232,8 +301,12 @@ class SourceSplitReplayBuffer(TrainerReplay):
         return half, half
 
     def sample(self, batch_size: int | None = None) -> TensorDictBase:
-        """A batch with ``batch_size // 2`` transitions from each buffer (D_H first)."""
+        """A batch with ``batch_size // 2`` transitions from each buffer (D_H first), gathered
+        straight into one batch (:func:`gather_sample`) where the buffers allow it."""
         k_h, k_rl = self.split_sizes(batch_size)
+        batch = gather_sample([(self.heuristic_buffer, k_h), (self.actor_buffer, k_rl)])
+        if batch is not None:
+            return batch
         parts = []
         if k_h:
             parts.append(self.heuristic_buffer.sample(k_h))
