@@ -11,13 +11,20 @@ and one update by kind of op (matmul, element-wise, plumbing, optimizer, Python 
     python benchmarks/throughput.py --compile --device cuda   # the run's compile.update=true, on a GPU
     python benchmarks/throughput.py --asynchronous            # adds collector.asynchronous=true
     python benchmarks/throughput.py --unfused                 # our loops with TorchRL's SACLoss (compile.fused=false)
+    python benchmarks/throughput.py --device cuda --compile --cudagraphs --batch-size 4096 --num-envs 8 --quick
+    bash benchmarks/gpu_rows.sh                               # the GPU rows of docs/benchmarks.md, one script
 
 ``--compile`` runs our loop with ``compile.update=true`` and adds the isolated update eager vs
 compiled, interleaved on one batch (``compiled_update``); ``--device`` puts our networks and SB3's
 on that device (the envs stay on the CPU). ``--asynchronous`` adds our loop with
 ``collector.asynchronous=true`` (envs, relay and heuristic in a worker process, overlapping the
 updates), same settings otherwise; its in-loop "collector_and_rest" is then the learner's wait.
-Our loss is ``FusedSACLoss`` (``compile.fused=auto``, the default); ``--unfused`` builds TorchRL's
+``--cudagraphs`` adds ``compile.cudagraphs=true`` (forward, backward and Adam as one CUDA graph;
+eager off CUDA). ``--batch-size`` sets both loops' batch (ours: ``replay_buffer.batch_size``);
+``--num-envs N`` steps N envs per collector step in both (ours: ``env.num_envs``, SB3: a
+``DummyVecEnv`` of N), keeping UTD 1 (SB3: ``gradient_steps=N`` per vector step); updates/s is
+reported beside env-steps/s. ``--quick`` times the two loops only (no component, matmul or
+profiler breakdown), as the GPU script does. Our loss is ``FusedSACLoss`` (``compile.fused=auto``, the default); ``--unfused`` builds TorchRL's
 ``SACLoss`` in every loop of ours instead. The two updates side by side on one batch are
 ``benchmarks/update_overhead.py``'s table.
 
@@ -40,13 +47,15 @@ import tempfile
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _timed(cls, name: str, acc: dict, key: str, on: dict):
-    """Patches ``cls.name`` to add its wall time to ``acc[key]`` while ``on["on"]``."""
+def _timed(cls, name: str, acc: dict, key: str, on: dict, calls: dict | None = None):
+    """Patches ``cls.name`` to add its wall time to ``acc[key]`` (and one to ``calls[key]``) while ``on["on"]``."""
     fn = getattr(cls, name)
 
     def wrapper(*args, **kwargs):
         if not on["on"]:
             return fn(*args, **kwargs)
+        if calls is not None:
+            calls[key] = calls.get(key, 0) + 1
         t = time.perf_counter()
         try:
             return fn(*args, **kwargs)
@@ -78,11 +87,12 @@ def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, see
             ],
         )
     acc: dict = {}
+    calls: dict = {}  # the timed window's optimisation steps (updates/s)
     on = {"on": False}
     patched = [
         (SourceSplitReplayBuffer, "extend", _timed(SourceSplitReplayBuffer, "extend", acc, "replay_extend", on)),
         (SourceSplitReplayBuffer, "_trainer_sample", _timed(SourceSplitReplayBuffer, "_trainer_sample", acc, "sample_512", on)),
-        (GuardedOptimizationStepper, "step", _timed(GuardedOptimizationStepper, "step", acc, "loss_backward_adam", on)),
+        (GuardedOptimizationStepper, "step", _timed(GuardedOptimizationStepper, "step", acc, "loss_backward_adam", on, calls)),
         # HardUpdate.step and SoftUpdate's (inherited) step both run TargetNetUpdater.step
         (TargetNetUpdater, "step", _timed(TargetNetUpdater, "step", acc, "target_update", on)),
     ]
@@ -106,7 +116,8 @@ def ours(task: str, steps: int, learning_starts: int, frames_per_batch: int, see
     wall = marks["t1"] - marks["t0"]
     in_loop = {k: 1e3 * v / frames for k, v in acc.items()}
     in_loop["collector_and_rest"] = 1e3 * wall / frames - sum(in_loop.values())
-    return {"steps_per_s": frames / wall, "in_loop_ms_per_step": in_loop, "run": run}
+    return {"steps_per_s": frames / wall, "updates_per_s": calls.get("loss_backward_adam", 0) / wall,
+            "in_loop_ms_per_step": in_loop, "run": run}
 
 
 def sac_update(run, batch, optimizer=None) -> None:
@@ -311,15 +322,17 @@ def matmul_floor_ms(ops, repeats: int = 30) -> float:
     return 1e3 * sorted(times)[len(times) // 2]
 
 
-def sb3(task: str, steps: int, learning_starts: int, seed: int = 0, device: str = "cpu") -> dict:
+def sb3(task: str, steps: int, learning_starts: int, seed: int = 0, device: str = "cpu",
+        batch_size: int = 512, num_envs: int = 1) -> dict:
     import gymnasium as gym
     from stable_baselines3 import SAC, HerReplayBuffer
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     from torchrl_sherpa.envs.make import _register_suites, task_spec
 
     _register_suites(task_spec(task).suite)
-    env = gym.make(task)
+    env = gym.make(task) if num_envs == 1 else DummyVecEnv([lambda: gym.make(task)] * num_envs)
     marks = {}
 
     class Mark(BaseCallback):
@@ -332,11 +345,12 @@ def sb3(task: str, steps: int, learning_starts: int, seed: int = 0, device: str 
     model = SAC(
         "MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
         replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
-        batch_size=512, learning_starts=learning_starts, train_freq=1, gradient_steps=1,
+        batch_size=batch_size, learning_starts=learning_starts, train_freq=1, gradient_steps=num_envs,
         policy_kwargs=dict(net_arch=[256, 256, 256]), seed=seed, device=device, verbose=0,
     )
     model.learn(learning_starts + steps, callback=Mark())
-    return {"steps_per_s": (marks["f1"] - marks["f0"]) / (marks["t1"] - marks["t0"])}
+    rate = (marks["f1"] - marks["f0"]) / (marks["t1"] - marks["t0"])
+    return {"steps_per_s": rate, "updates_per_s": rate}  # gradient_steps = num_envs: one update per env step
 
 
 def main() -> None:
@@ -350,37 +364,57 @@ def main() -> None:
     p.add_argument("--compile", action="store_true", help="our loop with compile.update=true, plus eager vs compiled")
     p.add_argument("--asynchronous", action="store_true", help="also our loop with collector.asynchronous=true")
     p.add_argument("--unfused", action="store_true", help="our loops with compile.fused=false (TorchRL's SACLoss)")
+    p.add_argument("--cudagraphs", action="store_true", help="our loops with compile.cudagraphs=true (eager off CUDA)")
+    p.add_argument("--batch-size", type=int, default=512, help="both loops' batch size")
+    p.add_argument("--num-envs", type=int, default=1, help="envs per collector step in both loops (UTD stays 1)")
+    p.add_argument("--quick", action="store_true", help="time the loops only: no component, matmul or op breakdown")
     a = p.parse_args()
-    overrides = [f"device={a.device}", *(["compile.update=true"] if a.compile else []),
-                 *(["compile.fused=false"] if a.unfused else [])]
+    if a.num_envs < 1 or a.frames_per_batch % a.num_envs:
+        p.error(f"--frames-per-batch={a.frames_per_batch} must be a positive multiple of --num-envs={a.num_envs}.")
+    if a.steps < 2 * a.frames_per_batch:  # the timed window runs from one collected batch to a later one
+        p.error(f"--steps={a.steps} must be at least 2 x --frames-per-batch={a.frames_per_batch}.")
+    from torchrl_sherpa.envs.make import task_spec
+
+    need = a.num_envs * (task_spec(a.task).max_episode_steps + 1)
+    if a.learning_starts < need:  # SB3's HER buffer samples only once an episode has ended
+        p.error(f"--learning-starts={a.learning_starts} must let every env finish an episode first "
+                f"(SB3's HER buffer): at least {need} for {a.num_envs} env(s) of {a.task}.")
+    overrides = [f"device={a.device}", f"replay_buffer.batch_size={a.batch_size}", f"env.num_envs={a.num_envs}",
+                 *(["compile.update=true"] if a.compile else []), *(["compile.fused=false"] if a.unfused else []),
+                 *(["compile.cudagraphs=true", "optim.on_nonfinite=raise"] if a.cudagraphs else [])]
     r_ours = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch, overrides=overrides)
     run = r_ours.pop("run")
-    compiled = compiled_update(run) if a.compile else None
+    compiled = compiled_update(run) if a.compile and not a.quick else None
     r_async = None
     if a.asynchronous:
         r_async = ours(a.task, a.steps, a.learning_starts, a.frames_per_batch,
                        overrides=[*overrides, "collector.asynchronous=true"])
         r_async.pop("run")
-    prof = profile(run, a.task)
-    ops = update_matmuls(run)  # one recorded update serves both figures
-    gflop = update_matmul_gflop(ops)
-    floor_ms = matmul_floor_ms(ops)
-    by_op = update_by_op(run)
-    r_sb3 = sb3(a.task, a.steps, a.learning_starts, device=a.device)
+    r_sb3 = sb3(a.task, a.steps, a.learning_starts, device=a.device, batch_size=a.batch_size, num_envs=a.num_envs)
     ratio = r_ours["steps_per_s"] / r_sb3["steps_per_s"]
     out = {
-        "task": a.task, "steps": a.steps, "device": a.device, "compile": a.compile, "fused": not a.unfused,
-        "compiled_update": compiled,
+        "task": a.task, "steps": a.steps, "device": a.device, "compile": a.compile, "cudagraphs": a.cudagraphs,
+        "fused": not a.unfused, "batch_size": a.batch_size, "num_envs": a.num_envs, "compiled_update": compiled,
         "machine": f"{platform.processor() or platform.machine()}, "
-        f"{torch.get_num_threads()} torch threads", "torch": torch.__version__,
+        f"{torch.get_num_threads()} torch threads"
+        + (f", {torch.cuda.get_device_name(torch.device(a.device))}" if a.device.startswith("cuda") else ""),
+        "torch": torch.__version__,
         "ours_steps_per_s": r_ours["steps_per_s"], "sb3_steps_per_s": r_sb3["steps_per_s"], "ratio": ratio,
-        "in_loop_ms_per_step": r_ours["in_loop_ms_per_step"], "isolated_ms": prof,
-        "update_matmul_gflop": gflop, "update_matmul_floor_ms": floor_ms, "update_by_op_ms": by_op,
-        # the loop's best case: the update's matmuls at this machine's speed plus one env step,
-        # nothing else (no actor, heuristic, sampling, Adam, element-wise ops or Python)
-        "ceiling_steps_per_s": 1e3 / (floor_ms + prof["env_step"]),
+        "ours_updates_per_s": r_ours["updates_per_s"], "sb3_updates_per_s": r_sb3["updates_per_s"],
+        "in_loop_ms_per_step": r_ours["in_loop_ms_per_step"],
     }
-    out["ceiling_ratio_vs_sb3"] = out["ceiling_steps_per_s"] / r_sb3["steps_per_s"]
+    prof = None
+    if not a.quick:
+        prof = profile(run, a.task)
+        ops = update_matmuls(run)  # one recorded update serves both figures
+        gflop = update_matmul_gflop(ops)
+        floor_ms = matmul_floor_ms(ops)
+        by_op = update_by_op(run)
+        out.update(isolated_ms=prof, update_matmul_gflop=gflop, update_matmul_floor_ms=floor_ms, update_by_op_ms=by_op,
+                   # the loop's best case: the update's matmuls at this machine's speed plus one env step,
+                   # nothing else (no actor, heuristic, sampling, Adam, element-wise ops or Python)
+                   ceiling_steps_per_s=1e3 / (floor_ms + prof["env_step"]))
+        out["ceiling_ratio_vs_sb3"] = out["ceiling_steps_per_s"] / r_sb3["steps_per_s"]
     if r_async is not None:
         out.update(ours_async_steps_per_s=r_async["steps_per_s"], async_in_loop_ms_per_step=r_async["in_loop_ms_per_step"],
                    async_ratio=r_async["steps_per_s"] / r_sb3["steps_per_s"])
@@ -388,13 +422,19 @@ def main() -> None:
     print(f"torchrl_sherpa SHERPA: {r_ours['steps_per_s']:.1f} env-steps/s ({loop_ms:.1f} ms/step)"
           + (" [compile.fused=false]" if a.unfused else ""))
     print(f"SB3 SAC+HER:           {r_sb3['steps_per_s']:.1f} env-steps/s")
-    print(f"ratio ours/SB3:        {ratio:.2f}x")
+    print(f"ratio ours/SB3:        {ratio:.2f}x   (updates/s: ours {r_ours['updates_per_s']:.1f}, "
+          f"SB3 {r_sb3['updates_per_s']:.1f}; batch {a.batch_size}, {a.num_envs} env(s), {a.device}"
+          + (", compiled" if a.compile else "") + (", CUDA graphs" if a.cudagraphs else "") + ")")
     if r_async is not None:
         print(f"ours, asynchronous:    {r_async['steps_per_s']:.1f} env-steps/s ({out['async_ratio']:.2f}x SB3, "
               f"{r_async['steps_per_s'] / r_ours['steps_per_s']:.2f}x our synchronous loop)")
     print("inside our loop (ms per env step at UTD 1):")
     for k, v in r_ours["in_loop_ms_per_step"].items():
         print(f"  {k:20s} {v:7.2f}  ({100 * v / loop_ms:4.1f}%)")
+    if a.quick:
+        if a.json:
+            Path(a.json).write_text(json.dumps(out, indent=2))
+        return
     print("components alone (ms per call):")
     for k, v in prof.items():
         print(f"  {k:28s} {v:7.2f}")
