@@ -38,17 +38,19 @@ def make_source_buffers(
 
 def _gatherable(buffer: TensorDictReplayBuffer) -> bool:
     """Whether :func:`gather_sample` can read ``buffer`` directly: a one-dimensional tensor
-    storage of a TensorDict, TorchRL's uniform sampler, no sample transform or unit."""
+    storage of a TensorDict, TorchRL's uniform sampler, no sample transform, unit or prefetch."""
     storage = getattr(buffer, "_storage", None)
+    transform = getattr(buffer, "_transform", None)
     return (
         type(buffer) is TensorDictReplayBuffer
         and isinstance(storage, TensorStorage)
         and storage.initialized
         and storage.ndim == 1
         and isinstance(storage._storage, TensorDictBase)
-        and type(buffer._sampler) is RandomSampler
+        and type(getattr(buffer, "_sampler", None)) is RandomSampler
         and getattr(buffer, "_sample_unit", None) is None
-        and (buffer._transform is None or len(buffer._transform) == 0)
+        and not getattr(buffer, "_prefetch", False)
+        and (transform is None or len(transform) == 0)
     )
 
 
