@@ -13,9 +13,9 @@ platforms=(--platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --p
            --platform manylinux2014_x86_64 --platform manylinux1_x86_64)
 # what the FetchPush rows import that the image lacks, at the versions this project pins or tests
 python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp "${platforms[@]}" -d .whl \
-    torchrl==0.15.0 tensordict==0.15.7 hoptorch pyvers==0.2.3 gymnasium==1.4.0 farama-notifications \
-    gymnasium-robotics==1.4.2 pettingzoo mujoco==3.11.0 glfw pyopengl hydra-core==1.3.8 omegaconf==2.3.1 \
-    stable-baselines3==2.9.2
+    torchrl==0.15.0 tensordict==0.15.7 hoptorch==0.1.4 pyvers==0.2.3 gymnasium==1.4.0 farama-notifications==0.0.6 \
+    gymnasium-robotics==1.4.2 pettingzoo==1.28.0 mujoco==3.11.0 glfw==2.11.1 pyopengl==4.0.0 hydra-core==1.3.8 \
+    omegaconf==2.3.1 stable-baselines3==2.9.2
 # antlr4-python3-runtime 4.9.3 (Hydra's parser) is published as a source archive only: build its pure-Python wheel
 python3 -m pip wheel -q --no-deps -w .whl antlr4-python3-runtime==4.9.3
 ls .whl && du -sh .whl

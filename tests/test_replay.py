@@ -202,22 +202,80 @@ def test_gathered_sample_is_the_concatenation_of_each_buffers_sample(k):
     assert int((s["relay_source"] == HEURISTIC).sum()) == 312
 
 
-def test_gathered_sample_falls_back_where_it_cannot_read_the_storage():
-    """A buffer with a sample transform is sampled as TorchRL samples it (the transform applies)."""
-    from torchrl.envs import Transform
+def test_the_trainers_sample_takes_the_gather(monkeypatch):
+    import torchrl_sherpa.replay as replay
 
-    from torchrl_sherpa.replay import gather_sample
+    calls = []
+    real = replay.gather_sample
+    monkeypatch.setattr(replay, "gather_sample", lambda parts: calls.append(parts) or real(parts))
+    rb = make_rb(8)
+    rb.heuristic_buffer.extend(_nested_batch(10, HEURISTIC))
+    rb.actor_buffer.extend(_nested_batch(10, 0))
+    s = rb.sample()
+    assert len(calls) == 1 and s.batch_size == torch.Size([8])
+    # the buffers' own sample counters move as their sample() moves them
+    assert rb.heuristic_buffer._sampled_item_count_value == 4 and rb.actor_buffer._sample_call_count_value == 1
+
+
+def _shifted(buffers):
+    from torchrl.envs import Transform
 
     class Shift(Transform):
         def forward(self, td):
             td.set("observation", td.get("observation") + 100.0)
             return td
 
-    rb = make_rb(8)
-    rb.heuristic_buffer.extend(_nested_batch(10, HEURISTIC))
-    rb.actor_buffer.extend(_nested_batch(10, 0))
-    assert gather_sample([(rb.heuristic_buffer, 4), (rb.actor_buffer, 4)]) is not None
-    rb.actor_buffer.append_transform(Shift())
-    assert gather_sample([(rb.heuristic_buffer, 4), (rb.actor_buffer, 4)]) is None
-    obs = rb.sample()["observation"][:, 0]
-    assert bool((obs[:4] < 10).all()) and bool((obs[4:] >= 100).all())
+    buffers[1].append_transform(Shift())
+
+
+FALLBACKS = {
+    "sample transform": dict(post=_shifted),
+    "nested tensordict with two batch dims": dict(extra=lambda td: td.set("pair", TensorDict({"z": torch.zeros(td.shape[0], 2, 1)}, [td.shape[0], 2]))),
+    "text entry": dict(extra=lambda td: td.set_non_tensor("tag", "x")),
+    "sampler without replacement": dict(kwargs=dict(sampler="without")),
+    "prefetch": dict(kwargs=dict(prefetch=2)),
+    "generation-tracking writer": dict(kwargs=dict(writer="generations")),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FALLBACKS))
+def test_gathered_sample_falls_back_where_it_cannot_give_torchrls_sample(case):
+    """Where a buffer's own ``sample`` adds to or reshapes what a leaf gather would give, the
+    gather declines and the split sample is TorchRL's, concatenated (same as the twin built the same way)."""
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+    from torchrl.data.replay_buffers.writers import TensorDictRoundRobinWriter
+
+    from torchrl_sherpa.replay import gather_sample
+
+    spec = FALLBACKS[case]
+
+    def buffers():
+        kw = dict(spec.get("kwargs", {}))
+        out = []
+        for _ in range(2):
+            k = dict(storage=LazyTensorStorage(100), generator=torch.Generator().manual_seed(0), batch_size=None)
+            if kw.get("sampler") == "without":
+                k["sampler"] = SamplerWithoutReplacement()
+            if kw.get("writer") == "generations":
+                k["writer"] = TensorDictRoundRobinWriter(track_generations=True)
+            if "prefetch" in kw:  # prefetching needs the batch size up front
+                k.update(prefetch=kw["prefetch"], batch_size=4)
+            out.append(TensorDictReplayBuffer(**k))
+        for b, (n, src) in zip(out, ((10, HEURISTIC), (10, 0))):
+            td = _nested_batch(n, src)
+            if "extra" in spec:
+                spec["extra"](td)
+            b.extend(td)
+        if "post" in spec:
+            spec["post"](out)
+        return out
+
+    h, a = buffers()
+    assert gather_sample([(h, 4), (a, 4)]) is None
+    got = SourceSplitReplayBuffer(*buffers(), batch_size=8).sample()
+    h2, a2 = buffers()
+    want = torch.cat([h2.sample(4), a2.sample(4)], 0)
+    assert set(got.keys(True)) == set(want.keys(True))
+    for key in want.keys(True, True):
+        assert torch.equal(got.get(key), want.get(key)), key

@@ -8,6 +8,7 @@ import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer, TensorStorage
 from torchrl.data.replay_buffers.samplers import RandomSampler
+from torchrl.data.replay_buffers.storages import _collate_id
 
 from torchrl_sherpa.episodes import EpisodeStager
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
@@ -36,9 +37,25 @@ def make_source_buffers(
     return out[0], out[1]
 
 
+def _plain_tensordict(td: TensorDictBase) -> bool:
+    """Every entry a tensor or a nested ``TensorDict`` with leaves and the same single batch
+    dimension, no dim names: what a batch rebuilt from its leaves reproduces exactly."""
+    if td.batch_dims != 1 or td._has_names():
+        return False
+    for value in td.values():
+        if isinstance(value, torch.Tensor) and not isinstance(value, TensorDictBase):
+            continue
+        if type(value) is not TensorDict or not value.keys() or not _plain_tensordict(value):
+            return False  # text/object entries, lazy stacks, extra batch dims, empty sub-tensordicts
+    return True
+
+
 def _gatherable(buffer: TensorDictReplayBuffer) -> bool:
-    """Whether :func:`gather_sample` can read ``buffer`` directly: a one-dimensional tensor
-    storage of a TensorDict, TorchRL's uniform sampler, no sample transform, unit or prefetch."""
+    """Whether :func:`gather_sample` can read ``buffer`` directly and give what its ``sample``
+    gives: a one-dimensional tensor storage of a plain TensorDict (:func:`_plain_tensordict`),
+    TorchRL's uniform sampler and default collate, and nothing ``sample`` adds around the draw
+    (a transform, a sample unit, prefetch, pinned memory, generation tracking, a pending
+    asynchronous write, a shut-down service)."""
     storage = getattr(buffer, "_storage", None)
     transform = getattr(buffer, "_transform", None)
     return (
@@ -47,9 +64,15 @@ def _gatherable(buffer: TensorDictReplayBuffer) -> bool:
         and storage.initialized
         and storage.ndim == 1
         and isinstance(storage._storage, TensorDictBase)
+        and _plain_tensordict(storage._storage)
         and type(getattr(buffer, "_sampler", None)) is RandomSampler
+        and getattr(buffer, "_collate_fn", None) is _collate_id
         and getattr(buffer, "_sample_unit", None) is None
         and not getattr(buffer, "_prefetch", False)
+        and not getattr(buffer, "_pin_memory", False)
+        and not getattr(getattr(buffer, "_writer", None), "tracks_generations", False)
+        and getattr(buffer, "_sample_dependency", None) is None
+        and not getattr(buffer, "_service_shutdown", False)
         and (transform is None or len(transform) == 0)
     )
 
@@ -60,9 +83,11 @@ def gather_sample(parts: Sequence[tuple[TensorDictReplayBuffer, int]]) -> Tensor
     tensor, so no part is built on its own and no ``torch.cat`` copies them (B/2 + B/2 without a
     copy). The indices come from each buffer's own sampler and generator, so the batch is the one
     ``torch.cat([buffer.sample(k) for buffer, k in parts])`` gives, with ``"index"`` the
-    concatenated storage indices as there. Returns ``None`` when a buffer is not a plain
-    TensorDict tensor storage with TorchRL's ``RandomSampler`` (no transform), or the parts'
-    entries differ: the caller then samples each buffer and concatenates.
+    concatenated storage indices as there, and each buffer's sample counters move as its
+    ``sample`` moves them. Returns ``None`` when a buffer is not one it can read that way
+    (:func:`_gatherable`: a plain TensorDict tensor storage, TorchRL's ``RandomSampler``, nothing
+    added around the draw), or the parts' entries, dtypes or devices differ: the caller then
+    samples each buffer and concatenates.
 
     Examples:
         >>> import torch
@@ -81,6 +106,7 @@ def gather_sample(parts: Sequence[tuple[TensorDictReplayBuffer, int]]) -> Tensor
     for src in sources[1:]:
         if set(src.keys(True, True)) != set(keys) or any(
             src.get(key).dtype != sources[0].get(key).dtype or src.get(key).shape[1:] != sources[0].get(key).shape[1:]
+            or src.get(key).device != sources[0].get(key).device
             for key in keys
         ):
             return None
@@ -88,6 +114,9 @@ def gather_sample(parts: Sequence[tuple[TensorDictReplayBuffer, int]]) -> Tensor
     for buffer, k in parts:
         index, _ = buffer._sampler.sample(buffer._storage, k)
         indices.append(index)
+        if hasattr(buffer, "_sample_call_count_value"):  # the counters ReplayBuffer.sample moves
+            buffer._increment_counter("_sample_call_count_value", 1)
+            buffer._increment_counter("_sampled_item_count_value", k)
     total = sum(k for _, k in parts)
     device = sources[0].device
     out = {}
