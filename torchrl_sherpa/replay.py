@@ -101,13 +101,13 @@ def gather_sample(parts: Sequence[tuple[TensorDictReplayBuffer, int]]) -> Tensor
     parts = [(buffer, int(k)) for buffer, k in parts if k > 0]
     if not parts or not all(_gatherable(buffer) for buffer, _ in parts):
         return None
-    sources = [buffer._storage._storage for buffer, _ in parts]
-    keys = list(sources[0].keys(True, True))
-    for src in sources[1:]:
-        if set(src.keys(True, True)) != set(keys) or any(
-            src.get(key).dtype != sources[0].get(key).dtype or src.get(key).shape[1:] != sources[0].get(key).shape[1:]
-            or src.get(key).device != sources[0].get(key).device
-            for key in keys
+    # each part's leaves, read once: the same entries, dtypes, trailing shapes and devices in every part
+    leaves = [dict(buffer._storage._storage.items(True, True)) for buffer, _ in parts]
+    first = leaves[0]
+    for other in leaves[1:]:
+        if other.keys() != first.keys() or any(
+            (t.dtype, t.shape[1:], t.device) != (first[key].dtype, first[key].shape[1:], first[key].device)
+            for key, t in other.items()
         ):
             return None
     indices = []
@@ -118,20 +118,14 @@ def gather_sample(parts: Sequence[tuple[TensorDictReplayBuffer, int]]) -> Tensor
             buffer._increment_counter("_sample_call_count_value", 1)
             buffer._increment_counter("_sampled_item_count_value", k)
     total = sum(k for _, k in parts)
-    device = sources[0].device
-    out = {}
-    for key in keys:
-        first = sources[0].get(key)
-        dest = torch.empty((total, *first.shape[1:]), dtype=first.dtype, device=first.device)
+    batch = TensorDict(batch_size=[total], device=parts[0][0]._storage._storage.device)
+    for key, tensor in first.items():
+        dest = torch.empty((total, *tensor.shape[1:]), dtype=tensor.dtype, device=tensor.device)
         start = 0
-        for src, index, (_, k) in zip(sources, indices, parts):
-            tensor = src.get(key)
-            torch.index_select(tensor, 0, index.to(tensor.device), out=dest[start : start + k])
+        for part, index, (_, k) in zip(leaves, indices, parts):
+            torch.index_select(part[key], 0, index.to(tensor.device), out=dest[start : start + k])
             start += k
-        out[key] = dest
-    batch = TensorDict(batch_size=[total], device=device)
-    for key, value in out.items():
-        batch.set(key, value)
+        batch.set(key, dest)
     batch.set("index", torch.cat([index.to(batch.device or index.device) for index in indices]))
     return batch
 
