@@ -31,6 +31,7 @@ from torchrl_sherpa.training import (
     train,
     validate_config,
 )
+from torchrl_sherpa.training.hooks import GracefulStop
 from torchrl_sherpa.training.resume import ResumeRefused
 from torchrl_sherpa.training.rundir import RunDirLocked
 
@@ -257,13 +258,51 @@ def test_wandb_with_a_key_and_an_unreachable_server_goes_offline(tmp_path):
 
 # 7. two Ctrl-C in a row ----------------------------------------------------------------------------
 
+def test_graceful_stop_asks_once_and_restores_the_handlers(caplog):
+    """In-process and deterministic: the first signal asks the trainer to stop, a second only
+    logs, and the previous handlers are back after the block."""
+
+    class Trainer:
+        reasons: list[str] = []
+
+        def request_stop(self, reason: str) -> None:
+            self.reasons.append(reason)
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    trainer = Trainer()
+    with caplog.at_level("WARNING"), GracefulStop(trainer) as stop:
+        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGINT)
+    assert trainer.reasons == ["received SIGINT"] and stop.signum == signal.SIGINT
+    assert "SIGTERM again" in caplog.text and "SIGINT again" in caplog.text
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
 def test_a_second_ctrl_c_waits_for_the_checkpoint(tmp_path):
-    proc = launch(tmp_path, "collector.frames_per_batch=50")  # ~1 s a batch: the second lands inside it
+    import threading
+
+    # the second SIGINT is sent as soon as the run has logged the first, so it lands while the
+    # batch of 100 frames is still being collected or its checkpoint written, on any machine
+    proc = launch(tmp_path, "collector.frames_per_batch=100")
+    first_seen, lines = threading.Event(), []
+
+    def read_stdout() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            if "SIGINT: finishing the current batch" in line:
+                first_seen.set()
+
+    reader = threading.Thread(target=read_stdout, daemon=True)
+    reader.start()
     wait_for_checkpoint(tmp_path, proc)
     proc.send_signal(signal.SIGINT)
-    time.sleep(0.3)
+    assert first_seen.wait(timeout=120), "".join(lines)[-3000:]
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=300)
+    err = proc.stderr.read()
+    proc.wait(timeout=300)
+    reader.join(timeout=60)
+    out = "".join(lines)
     assert proc.returncode == 130, err[-3000:]
     assert "SIGINT again" in out + err  # Hydra's log goes to stdout
     assert "Continue with: python recipes/sherpa_sac.py resume=" in err
