@@ -49,17 +49,31 @@ def synthetic(tmp_path):
 
 def test_table_i_numbers(synthetic):
     header, rows = table_i(collect(load_summaries(synthetic)))
-    assert header == ["method", "FetchPush-v4 Max", "FetchPush-v4 AUC", "PandaStack-v3 Max", "PandaStack-v3 AUC", "Norm",
-                      "category"]
+    assert header == ["method", "FetchPush-v4 Max", "FetchPush-v4 AUC", "PandaStack-v3 Max", "PandaStack-v3 AUC",
+                      "Norm over FetchPush-v4", "category"]  # sherpa+pr has no PandaStack run
     by = {r[0]: r for r in rows}
     assert set(by) == {"herpa", "sherpa", "sherpa+pr", "heuristic"}  # -seg<n> ablations and inferior runs stay out
     std = np.std([75.0, 37.5], ddof=1)
     assert by["sherpa"][1:5] == ["75.0 ± 35.4", f"56.25 ± {std:.2f}", "40.0", "20.00"]
-    # Norm: FetchPush best AUC 56.25 (sherpa), PandaStack best 40 (herpa); sherpa+pr has no PandaStack run (0)
-    assert by["sherpa"][5] == f"{(1 + 20 / 40) / 2:.3f}" and by["herpa"][5] == f"{(25 / 56.25 + 1) / 2:.3f}"
-    assert by["sherpa+pr"][1:5] == ["60.0", "45.00", "–", "–"] and by["sherpa+pr"][5] == f"{45 / 56.25 / 2:.3f}"
+    # Norm over the common task only: FetchPush best AUC 56.25 (sherpa)
+    assert by["sherpa"][5] == "1.000" and by["herpa"][5] == f"{25 / 56.25:.3f}"
+    assert by["sherpa+pr"][1:5] == ["60.0", "45.00", "–", "–"] and by["sherpa+pr"][5] == f"{45 / 56.25:.3f}"
     assert by["heuristic"][1] == "80.0 ± 0.0"  # measured by the learning runs (no heuristic runs here)
     assert [r[6] for r in rows] == ["RL+Heu"] * 3 + ["Heuristic"]
+
+
+def test_table_i_norm_over_every_task_when_complete_and_none_when_no_task_is_common(tmp_path):
+    for task, label, curve in [("FetchPush-v4", "sherpa", [0.0, 1.0, 1.0]), ("FetchPush-v4", "herpa", [0.0, 0.0, 1.0]),
+                               ("PandaStack-v3", "sherpa", [0.0, 0.2, 0.4]), ("PandaStack-v3", "herpa", [0.0, 0.4, 0.8])]:
+        _write(tmp_path / "full", _summary(task, label, 0, curve))
+    header, rows = table_i(collect(load_summaries(tmp_path / "full")))
+    by = {r[0]: r for r in rows}
+    assert header[5] == "Norm"  # the paper's: every method ran every task
+    assert by["sherpa"][5] == f"{(1 + 20 / 40) / 2:.3f}" and by["herpa"][5] == f"{(25 / 75 + 1) / 2:.3f}"
+    _write(tmp_path / "apart", _summary("FetchPush-v4", "sherpa", 0, [0.0, 1.0, 1.0]))
+    _write(tmp_path / "apart", _summary("PandaStack-v3", "herpa", 0, [0.0, 0.4, 0.8]))
+    header, rows = table_i(collect(load_summaries(tmp_path / "apart")))
+    assert header[5] == "Norm over no common task" and [r[5] for r in rows] == ["–", "–", "–"]
 
 
 def test_table_i_groups_il_rl_and_rl_heu_methods_in_that_order(tmp_path):

@@ -179,7 +179,9 @@ def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 def table_i(cells, variant: str = "superior") -> tuple[list[str], list[list[str]]]:
     """Table I: methods × tasks (Max, AUC), Norm, category (IL, RL, RL+Heu, each block in that
-    order), and a heuristic row. Segment ablations and presets are left out."""
+    order), and a heuristic row. Segment ablations and presets are left out. Norm is taken over
+    the tasks every listed method ran (all of them in a complete table; the column's header
+    names them otherwise, and it is "–" where no task is common)."""
     tasks = _tasks(cells)
     labels = _sort_labels(lab for (t, lab, v) in cells
                           if v == variant and lab != "heuristic" and not _is_ablation(lab) and "@" not in lab)
@@ -187,15 +189,20 @@ def table_i(cells, variant: str = "superior") -> tuple[list[str], list[list[str]
     labels.sort(key=lambda lab: rank.get(category(lab), len(rank)))  # stable: ORDER within a block
     aucs = {lab: {t: cells[(t, lab, variant)].stat("auc")[0] for t in tasks if (t, lab, variant) in cells}
             for lab in labels}
-    norms = norm_scores(aucs) if aucs else {}
-    header = ["method"] + [f"{t} {m}" for t in tasks for m in ("Max", "AUC")] + ["Norm", "category"]
+    # Norm compares methods over the same tasks: in a table where some method lacks a task, it is
+    # taken over the tasks every method ran (the header names them), so that no method scores 1
+    # on a task it ran alone, nor 0 on one it did not run
+    common = [t for t in tasks if all(t in row for row in aucs.values())]
+    norms = norm_scores({lab: {t: row[t] for t in common} for lab, row in aucs.items()}) if common else {}
+    norm_col = "Norm" if common == tasks else f"Norm over {', '.join(common) or 'no common task'}"
+    header = ["method"] + [f"{t} {m}" for t in tasks for m in ("Max", "AUC")] + [norm_col, "category"]
     rows = []
     for lab in labels:
         row = [lab]
         for t in tasks:
             c = cells.get((t, lab, variant))
             row += [fmt(*c.stat("max_success"), 1), fmt(*c.stat("auc"), 2)] if c else ["–", "–"]
-        rows.append(row + [f"{norms[lab]:.3f}", category(lab)])
+        rows.append(row + [f"{norms[lab]:.3f}" if lab in norms else "–", category(lab)])
     h = ["heuristic"]
     for t in tasks:
         h += [fmt(*heuristic_success(cells, t, variant), 1), "–"]
@@ -393,7 +400,7 @@ def write_report(
                 figures.append(fig)
     titles = {
         "table_i": f"Table I: Max (%) and AUC (%, eq. 12), mean ± std over seeds ({variant} heuristic); "
-                   "Norm = mean over tasks of AUC / best AUC",
+                   "Norm = mean over tasks of AUC / best AUC (over the tasks every method ran, when some lack one)",
         "table_ii": f"Table II: ablation of segments and phase rewards ({variant} heuristic)",
         "segments": f"Number of segments (Fig. 4; {variant} heuristic)",
         "heuristic_variants": "Heuristic quality (Fig. 5)",
