@@ -182,6 +182,16 @@ def test_final_table_pairs_each_actor_with_its_heuristic_and_counts_seeds_signif
     assert row["final actor %"] == f"88.3 ± {np.std([95.0, 90.0, 80.0], ddof=1):.1f}"
     assert row["seeds above (p < 0.05)"] == "1/3"  # seed 1 is above but not significantly; seed 2 is below
     assert row["McNemar p per seed"] == "1e-06, 0.2, 0.01"
+    # the preset table gives each seed's p too, not a count of seeds
+    from torchrl_sherpa.screening import lever_table
+
+    for seed, p in enumerate([3e-4, 0.5]):
+        s = {**_summary("FetchReach-v4", "sherpa@fast", seed, [0.0, 0.5, 0.9], variant="inferior"), "total_frames": 100}
+        _write(tmp_path, s)
+        _final_eval(tmp_path / "FetchReach-v4/sherpa@fast/inferior" / f"seed{seed}", 100, 0.9, 0.85, p)
+    header, rows = lever_table(collect(load_summaries(tmp_path)), variant="inferior")
+    by = {r[1]: dict(zip(header, r)) for r in rows}
+    assert by["sherpa"]["McNemar p"] == "1e-06, 0.2, 0.01" and by["sherpa@fast"]["McNemar p"] == "0.0003, 0.5"
 
 
 def test_runs_in_progress_read_the_budget_a_resume_asked_for(tmp_path):

@@ -76,7 +76,7 @@ def _row(label: str, runs: list[dict]) -> list[str]:
     cpus = sorted({int(r.get("host_cpus") or 0) for r in runs} - {0})
     return [
         label, str(len(runs)), _mean(actor, 1, 100.0), _mean(heur, 1, 100.0),
-        (f"{pvals[0]:.3g}" if len(pvals) == 1 else (f"{len(pvals)} seeds" if pvals else "–")),
+        (f"{pvals[0]:.3g}" if len(pvals) == 1 else ", ".join(f"{v:.2g}" for v in pvals) or "–"),
         "/".join(map(str, episodes)) or "–",
         _mean([r.get("max_success") for r in runs], 1), _mean([r.get("auc") for r in runs], 1), reach_s,
         _mean([r.get("wall_time_s") for r in runs], 0, 1 / 60), _mean(loads, 1) + (f" / {cpus[0]}" if cpus else ""),
