@@ -263,7 +263,8 @@ def test_graceful_stop_asks_once_and_restores_the_handlers(caplog):
     logs, and the previous handlers are back after the block."""
 
     class Trainer:
-        reasons: list[str] = []
+        def __init__(self) -> None:
+            self.reasons: list[str] = []
 
         def request_stop(self, reason: str) -> None:
             self.reasons.append(reason)
