@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 import torch
-from mocks import make_mock_env, reach_first
+from mocks import MockGoalEnv, make_mock_env, reach_first
+from torchrl.envs import InitTracker, StepCounter, TransformedEnv
 
 from torchrl_sherpa.training.evaluation import (
     episode_outcomes,
@@ -70,6 +71,29 @@ def test_evaluate_outcomes_plays_the_episodes_evaluate_success_plays():
     standing = ~out["success"]
     assert s["near_misses"] == int((out["goal_distance_start"][standing] < 0.1).sum())
     assert s["mean_steps_success"] == 20.0  # the mock does not end on success: every episode runs 20 steps
+
+
+def _ending_on_success(n: int, seed: int = 0) -> TransformedEnv:
+    """The mock batch of ``n`` envs, ending an episode on success (as panda-gym does), seeded."""
+    env = TransformedEnv(MockGoalEnv((n,), seed=seed, end_on_success=True))
+    env.append_transform(InitTracker())
+    env.append_transform(StepCounter(max_steps=20))
+    return env
+
+
+def test_a_batched_evaluation_plays_the_same_episodes_for_any_policy_when_episodes_end_early():
+    # env 0 reaches its goal within a few steps and its episode ends there; a standing policy never
+    # ends one. Resetting the finished env mid-round would draw its next goal from the batch's
+    # generator, so from the second round on the two policies would play other episodes: their
+    # paired comparison (McNemar) needs the same goals, round after round
+    def played(policy):
+        return evaluate_outcomes(_ending_on_success(2), policy, 8, 20, gamma=1.0)
+
+    moving, standing = played(reach_first(1)), played(reach_first(0))
+    assert bool(moving["success"][::2].all()) and int(moving["steps"][0]) < 20  # env 0 ended early, each round
+    assert not bool(standing["success"].any())
+    assert torch.equal(moving["goal_distance_start"], standing["goal_distance_start"])
+    assert len(set(moving["goal_distance_start"].tolist())) == 8  # four rounds of new goals, not one replayed
 
 
 class _TwoMilestones:

@@ -66,6 +66,9 @@ def test_evaluate_run_outcomes_pair_the_actor_and_the_heuristic_episode_by_episo
     assert p["both"] + p["heuristic_only"] == round(4 * r["heuristic"]["success"]) == 4
     # FetchReach ends at the time limit: every episode is 50 steps long
     assert set(o["per_episode"]["steps"]) == {50}
+    # the pairs are the same episodes: each starts with the same goal for both, and 4 distinct goals
+    starts = o["per_episode"]["goal_distance_start"]
+    assert starts == h["per_episode"]["goal_distance_start"] and len(set(starts)) == 4
     assert evaluate_run(run, episodes=2, num_envs=2, outcomes=True, gamma=0.5)["outcomes"]["gamma"] == 0.5
 
 
@@ -86,6 +89,46 @@ def test_a_heuristic_cache_replays_the_same_paired_result_without_playing_the_he
         evaluate_run(run, episodes=4, num_envs=2, seed=1, heuristic=True, heuristic_cache=tmp_path / "cache")
     key = run_eval.heuristic_cache_key
     assert key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95) != key("FetchReach-v4", "inferior", None, 0, 4, 2, 0.95)
+
+
+def test_evaluate_run_refuses_to_pair_episodes_that_are_not_the_same(tiny_sweep, monkeypatch):
+    import torchrl_sherpa.training.run_eval as run_eval
+
+    run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0"
+    real = run_eval.evaluate_heuristic
+
+    def other_episodes(*args, **kwargs):  # the heuristic's episodes, with episode 2 another one
+        h = real(*args, **kwargs)
+        h["outcomes"]["per_episode"]["goal_distance_start"][2] += 0.01
+        return h
+
+    monkeypatch.setattr(run_eval, "evaluate_heuristic", other_episodes)
+    with pytest.raises(RuntimeError, match="episode 2 is not the same"):
+        evaluate_run(run, episodes=4, num_envs=2, heuristic=True)
+
+
+def test_panda_episodes_pair_across_rounds_although_they_end_on_success():
+    # panda-gym ends an episode on success: the heuristic's episodes end early in some envs, a
+    # standing policy's never; both must still play the same episodes in every round
+    from tensordict.nn import TensorDictModule
+    from torchrl.envs.utils import ExplorationType
+
+    from torchrl_sherpa.evaluation import evaluate
+    from torchrl_sherpa.heuristics import make_heuristic
+
+    def starts(policy):
+        env = make_env("PandaPush-v3", num_envs=2, seed=0)
+        try:
+            ev = evaluate(env, policy, 6, 50, ExplorationType.RANDOM)
+        finally:
+            env.close()
+        return ev.outcomes["goal_distance_start"], ev.outcomes["steps"]
+
+    stand = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], 3), in_keys=["observation"], out_keys=["action"])
+    h_starts, h_steps = starts(make_heuristic("PandaPush-v3"))
+    s_starts, s_steps = starts(stand)
+    assert bool((h_steps < 50).any()) and bool((s_steps == 50).all())  # the heuristic's episodes did end early
+    assert torch.equal(h_starts, s_starts) and len(set(h_starts.tolist())) == 6
 
 
 @pytest.mark.parametrize("method", ["method=td3_her", "method=rlingua", "method=rlingua rlingua.base=sac",

@@ -64,8 +64,12 @@ def _rounds(env: EnvBase, policy, num_episodes: int, max_steps: int, exploration
     """The evaluation rollouts, ``[N, T]`` each: ``ceil(num_episodes / N)`` rounds, each
     resetting all ``N`` envs of ``env`` and playing one episode in each.
 
-    A batched env plays ``max_steps`` steps (an env whose episode ended early is reset and plays
-    on; those steps belong to no counted episode). A single env stops at its episode's end, and
+    A batched env plays until every env's episode has ended or ``max_steps`` steps: an env whose
+    episode ended early (panda-gym ends on success) is not stepped or reset again within the round
+    (TorchRL's partial steps, ``break_when_all_done``; its later steps repeat its last one and
+    belong to no counted episode). So each env is reset exactly once a round whatever the policy
+    does, and a seeded env plays the same episodes for any policy. A single env stops at its
+    episode's end, and
     ``callback(env, td)`` (single env only) is called after the reset and after every step,
     before anything is reset: what :func:`~torchrl_sherpa.video.render_episode` renders.
     """
@@ -78,7 +82,8 @@ def _rounds(env: EnvBase, policy, num_episodes: int, max_steps: int, exploration
             if n == 1:
                 td = _single_episode(env, policy, max_steps, callback)
             else:
-                td = env.rollout(max_steps, policy, break_when_any_done=False, auto_reset=True)
+                td = env.rollout(max_steps, policy, break_when_any_done=False, break_when_all_done=True,
+                                 auto_reset=True)
             yield td.reshape(-1, td.shape[-1])
 
 

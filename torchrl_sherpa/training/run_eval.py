@@ -171,6 +171,19 @@ def _cached_heuristic(cache: str | os.PathLike | None, task: str, cfg, n: int, s
     return h
 
 
+def _check_same_episodes(actor_starts: list[float], heuristic_starts: list[float], task: str) -> None:
+    """Raise unless the actor and the heuristic started every episode at the same goal distance:
+    a paired test (McNemar) on episodes that are not the same would read as one and mean nothing."""
+    if len(actor_starts) != len(heuristic_starts):
+        raise RuntimeError(f"{task}: the actor played {len(actor_starts)} episodes and the heuristic "
+                           f"{len(heuristic_starts)}; they cannot be paired.")
+    for i, (a, h) in enumerate(zip(actor_starts, heuristic_starts)):
+        if not math.isclose(a, h, rel_tol=1e-6, abs_tol=1e-7):
+            raise RuntimeError(f"{task}: episode {i} is not the same for the actor and the heuristic (start goal "
+                               f"distance {a:.6g} vs {h:.6g}), so their outcomes cannot be paired; the evaluation "
+                               "env must reset each env once a round whatever the policy does.")
+
+
 def evaluate_run(
     run_dir: str | os.PathLike,
     episodes: int = 500,
@@ -233,6 +246,8 @@ def evaluate_run(
               **played.to_dict(outcomes=outcomes)}
     if heuristic:
         h = _cached_heuristic(heuristic_cache, task, cfg, n, seed, num_envs, gamma)
+        _check_same_episodes(played.outcomes["goal_distance_start"].tolist(),
+                             h["outcomes"]["per_episode"]["goal_distance_start"], task)
         a_wins = played.outcomes["success"].tolist()
         h_wins = h["outcomes"]["per_episode"]["success"]
         if not outcomes:
