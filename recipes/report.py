@@ -37,7 +37,7 @@ def main(argv: list[str]) -> int:
                          dir=args.out, mode=mode)
     try:
         result = write_report(args.runs, args.out, variant=args.variant, wandb_run=run)
-    except FileNotFoundError as err:
+    except (FileNotFoundError, ValueError) as err:  # no runs, or a --variant no run used
         print(f"report: {err}", file=sys.stderr)
         return 2
     finally:

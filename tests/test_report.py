@@ -76,6 +76,23 @@ def test_table_i_norm_over_every_task_when_complete_and_none_when_no_task_is_com
     assert header[5] == "Norm over no common task" and [r[5] for r in rows] == ["–", "–", "–"]
 
 
+def test_table_i_norm_leaves_out_a_cell_with_no_auc_whichever_method_has_it(tmp_path):
+    # a run whose summary has no AUC (NaN: no evaluation) is a task that method did not run: Norm
+    # is over the other tasks, and does not depend on which method's cell is the empty one
+    for missing in ("sherpa", "herpa"):
+        for label, push, stack in (("sherpa", [0.0, 1.0, 1.0], [0.0, 0.2, 0.4]), ("herpa", [0.0, 0.0, 1.0], [0.0, 0.4, 0.8])):
+            _write(tmp_path / missing, _summary("FetchPush-v4", label, 0, push) | ({"auc": float("nan")} if label == missing else {}))
+            _write(tmp_path / missing, _summary("PandaStack-v3", label, 0, stack))
+        header, rows = table_i(collect(load_summaries(tmp_path / missing)))
+        assert header[5] == "Norm over PandaStack-v3"
+        assert {r[0]: r[5] for r in rows} == {"sherpa": f"{20 / 40:.3f}", "herpa": "1.000", "heuristic": "–"}
+
+
+def test_a_report_for_a_variant_no_run_used_names_the_variants_there(synthetic, tmp_path):
+    with pytest.raises(ValueError, match=r"variant='superiour'.*inferior, superior"):
+        write_report(synthetic, tmp_path / "out", variant="superiour")
+
+
 def test_table_i_groups_il_rl_and_rl_heu_methods_in_that_order(tmp_path):
     for label in ("sherpa", "sac_her", "gail", "bc", "herpa"):
         _write(tmp_path, _summary("FetchReach-v4", label, 0, [0.0, 0.5, 1.0]))

@@ -254,6 +254,10 @@ def test_sherpa_learns_fetch_reach_within_5000_steps(tmp_path):
     frames, success = summary["eval_curve"]["frames"], summary["eval_curve"]["success"]
     assert success[-1] >= 0.9 and all(s < 0.9 for s in success[:-1]), summary["eval_curve"]
     assert summary["stopped_at_success"] == frames[-1] <= summary["total_frames"] < frames[-1] + 10
+    # the AUC is over the 5,000-step budget (eq. 12's T_max), the stopped curve held at its last value
+    from torchrl_sherpa.metrics import auc
+
+    assert summary["total_frames"] < 5000 and summary["auc"] == pytest.approx(auc(frames, success, t_max=5000))
 
 
 def test_eval_success_is_the_exact_ratio():

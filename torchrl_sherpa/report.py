@@ -98,8 +98,10 @@ class Cell:
         return [int(r["seed"]) for r in self.runs]
 
     def stat(self, key: str) -> tuple[float, float | None]:
-        """Mean and sample std (``None`` for one seed) of a per-seed scalar."""
+        """Mean and sample std (``None`` for one seed) of a per-seed scalar; seeds without it (missing,
+        ``None`` or NaN: a run with no evaluation) are left out, and with none it is NaN."""
         vals = np.array([float(r[key]) for r in self.runs if r.get(key) is not None], dtype=float)
+        vals = vals[~np.isnan(vals)]
         if vals.size == 0:
             return float("nan"), None
         return float(vals.mean()), (float(vals.std(ddof=1)) if vals.size > 1 else None)
@@ -187,8 +189,9 @@ def table_i(cells, variant: str = "superior") -> tuple[list[str], list[list[str]
                           if v == variant and lab != "heuristic" and not _is_ablation(lab) and "@" not in lab)
     rank = {c: i for i, c in enumerate(CATEGORIES)}
     labels.sort(key=lambda lab: rank.get(category(lab), len(rank)))  # stable: ORDER within a block
-    aucs = {lab: {t: cells[(t, lab, variant)].stat("auc")[0] for t in tasks if (t, lab, variant) in cells}
-            for lab in labels}
+    aucs = {lab: {t: cells[(t, lab, variant)].stat("auc")[0] for t in tasks
+                  if (t, lab, variant) in cells and not math.isnan(cells[(t, lab, variant)].stat("auc")[0])}
+            for lab in labels}  # a cell with no AUC (no evaluation) counts as a task the method did not run
     # Norm compares methods over the same tasks: in a table where some method lacks a task, it is
     # taken over the tasks every method ran (the header names them), so that no method scores 1
     # on a task it ran alone, nor 0 on one it did not run
@@ -371,6 +374,7 @@ def write_report(
 
     Raises:
         FileNotFoundError: no ``summary.json`` under ``root``.
+        ValueError: no run under ``root`` used ``variant``.
     """
     summaries = load_summaries(root)
     if not summaries:
@@ -383,6 +387,10 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     duplicates: list = []
     cells = collect(summaries, duplicates)
+    variants = sorted({v for (_, _, v) in cells})
+    if variant not in variants:
+        raise ValueError(f"variant={variant!r}: no run under {root} used that heuristic variant; "
+                         f"the runs there used {', '.join(variants)}.")
     tables = {"table_i": table_i(cells, variant)}
     for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
                     ("heuristic_variants", _variant_table(cells)), ("levers", lever_table(cells, variant)),

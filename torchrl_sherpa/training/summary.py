@@ -16,7 +16,10 @@ class RunSummary:
     """``summary.json``: what a finished run measured.
 
     Percentages are in % (``max_success``, ``final_success``, ``auc`` (eq. 12),
-    ``heuristic_success``); ``eval_curve`` holds success rates in [0, 1]. ``variant`` is the
+    ``heuristic_success``); ``eval_curve`` holds success rates in [0, 1]. A run's AUC is over
+    ``[0, collector.total_frames]``, the budget, also when ``eval.stop_at_success`` ended it
+    sooner (the curve holds its last value), so runs of one budget compare; ``total_frames`` is
+    what the run collected. ``variant`` is the
     heuristic id (:func:`~torchrl_sherpa.training.labels.heuristic_id`).
 
     Examples:
