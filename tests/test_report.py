@@ -148,9 +148,10 @@ def test_report_from_a_tiny_real_sweep_with_wandb(tiny_sweep, tmp_path):
     assert tables == {"table_i", "table_ii", "segments", "heuristic_variants"}
 
 
-def _final_eval(run_dir: Path, frames: int, actor: float, heuristic: float, p: float) -> None:
+def _final_eval(run_dir: Path, frames: int, actor: float, heuristic: float, p: float, same: bool | None = None) -> None:
+    paired = {"mcnemar_p": p} if same is None else {"mcnemar_p": p, "same_episodes": same}
     (run_dir / f"eval_{frames}frames_500ep_seed0.json").write_text(json.dumps(
-        {"success": actor, "episodes": 500, "heuristic": {"success": heuristic}, "paired": {"mcnemar_p": p}}))
+        {"success": actor, "episodes": 500, "heuristic": {"success": heuristic}, "paired": paired}))
 
 
 def test_milestone_table_shows_where_the_actor_and_the_heuristic_stall(tmp_path):
@@ -209,6 +210,23 @@ def test_final_table_pairs_each_actor_with_its_heuristic_and_counts_seeds_signif
     header, rows = lever_table(collect(load_summaries(tmp_path)), variant="inferior")
     by = {r[1]: dict(zip(header, r)) for r in rows}
     assert by["sherpa"]["McNemar p"] == "1e-06, 0.2, 0.01" and by["sherpa@fast"]["McNemar p"] == "0.0003, 0.5"
+
+
+def test_panda_pairs_written_before_their_episodes_were_checked_read_unpaired(tmp_path):
+    # panda-gym ends episodes on success: an eval_run result without "same_episodes" compared other
+    # episodes after the first round, so its McNemar p means nothing and no seed counts as above
+    from torchrl_sherpa.screening import final_table, lever_table
+
+    for seed, same in enumerate([None, True]):
+        _write(tmp_path, {**_summary("PandaPush-v3", "sherpa@fast", seed, [0.0, 0.5, 0.9], variant="inferior"),
+                          "total_frames": 100})
+        _final_eval(tmp_path / "PandaPush-v3/sherpa@fast/inferior" / f"seed{seed}", 100, 0.95, 0.85, 1e-4, same)
+    _write(tmp_path, {**_summary("PandaPush-v3", "sherpa", 0, [0.0, 0.5, 0.9], variant="inferior"), "total_frames": 100})
+    header, rows = final_table(collect(load_summaries(tmp_path)))
+    row = {r[1]: dict(zip(header, r)) for r in rows}["sherpa@fast"]
+    assert row["McNemar p per seed"] == "unpaired, 0.0001" and row["seeds above (p < 0.05)"] == "1/2"
+    header, rows = lever_table(collect(load_summaries(tmp_path)), variant="inferior")
+    assert {r[1]: dict(zip(header, r)) for r in rows}["sherpa@fast"]["McNemar p"] == "unpaired, 0.0001"
 
 
 def test_runs_in_progress_read_the_budget_a_resume_asked_for(tmp_path):

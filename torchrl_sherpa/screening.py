@@ -2,8 +2,8 @@
 
 Per task and label, over seeds: the final actor's success on the run's own 500-episode
 evaluation (``recipes/eval_run.py ... heuristic=true``, the ``eval_*.json`` in the run directory
-with the most episodes at the run's last frame), the heuristic on the same episodes with the
-exact McNemar p-value (one seed), the in-run Max and AUC, the env steps to the first in-run
+with the most episodes at the run's last frame), the heuristic on the same episodes with each
+seed's exact McNemar p-value (:func:`paired_p`: "unpaired" where the episodes may differ), the in-run Max and AUC, the env steps to the first in-run
 evaluation at or above 90%, the wall minutes and the mean load average (how many processes
 shared the cores; the host's CPU count beside it).
 
@@ -23,7 +23,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["final_eval", "final_table", "first_reach", "lever_table", "milestone_table", "runs_in_progress"]
+from torchrl_sherpa.envs import TASKS
+
+__all__ = ["final_eval", "final_table", "first_reach", "lever_table", "milestone_table", "paired_p", "runs_in_progress"]
 
 _EVAL = re.compile(r"^eval_(?P<frames>[0-9]+)frames_(?P<episodes>[0-9]+)ep_seed(?P<seed>[0-9]+)\.json$")
 
@@ -54,6 +56,32 @@ def final_eval(run: dict) -> dict | None:
     return best
 
 
+def paired_p(evaluation: dict, task: str) -> float | None:
+    """The exact McNemar p of an ``eval_run`` result's paired counts, or ``None`` where its pairs
+    may not be the same episodes: a result for a task whose episodes end on success (panda-gym)
+    written before ``evaluate_run`` checked that they are (no ``paired["same_episodes"]``; such
+    results compared other episodes after the first round). Fetch tasks never end early, so their
+    older results pair.
+
+    Examples:
+        >>> e = {"paired": {"mcnemar_p": 0.01}}
+        >>> paired_p(e, "FetchPush-v4"), paired_p(e, "PandaPush-v3")
+        (0.01, None)
+        >>> paired_p({"paired": {"mcnemar_p": 0.01, "same_episodes": True}}, "PandaPush-v3")
+        0.01
+    """
+    paired = evaluation.get("paired") or {}
+    if "mcnemar_p" not in paired:
+        return None
+    if paired.get("same_episodes") or (task in TASKS and TASKS[task].suite == "fetch"):
+        return float(paired["mcnemar_p"])
+    return None
+
+
+def _p(v: float | None, digits: int = 2) -> str:
+    return "unpaired" if v is None else f"{v:.{digits}g}"
+
+
 def _mean(vals: Sequence[float | None], digits: int, scale: float = 1.0) -> str:
     vals = [v * scale for v in vals if v is not None]
     if not vals:
@@ -67,7 +95,7 @@ def _row(label: str, runs: list[dict]) -> list[str]:
     actor = [e["success"] if e else None for e in evals]
     heur = [e["heuristic"]["success"] if e and "heuristic" in e else None for e in evals]
     episodes = sorted({e["episodes"] for e in evals if e})
-    pvals = [e["paired"]["mcnemar_p"] for e in evals if e and "paired" in e]
+    pvals = [paired_p(e, r["task"]) for e, r in zip(evals, runs) if e and "paired" in e]
     reach = [first_reach(r["eval_curve"], 0.9) for r in runs]
     reached = [x for x in reach if x is not None]
     reach_s = "not reached" if not reached else (
@@ -76,7 +104,7 @@ def _row(label: str, runs: list[dict]) -> list[str]:
     cpus = sorted({int(r.get("host_cpus") or 0) for r in runs} - {0})
     return [
         label, str(len(runs)), _mean(actor, 1, 100.0), _mean(heur, 1, 100.0),
-        (f"{pvals[0]:.3g}" if len(pvals) == 1 else ", ".join(f"{v:.2g}" for v in pvals) or "–"),
+        (_p(pvals[0], 3) if len(pvals) == 1 else ", ".join(_p(v) for v in pvals) or "–"),
         "/".join(map(str, episodes)) or "–",
         _mean([r.get("max_success") for r in runs], 1), _mean([r.get("auc") for r in runs], 1), reach_s,
         _mean([r.get("wall_time_s") for r in runs], 0, 1 / 60), _mean(loads, 1) + (f" / {cpus[0]}" if cpus else ""),
@@ -116,11 +144,12 @@ def final_table(cells: dict[tuple[str, str, str], Any]):
             continue
         actor = [e["success"] for e in evals]
         heur = [e["heuristic"]["success"] for e in evals]
-        above = sum(1 for e in evals if e["paired"]["mcnemar_p"] < 0.05 and e["success"] > e["heuristic"]["success"])
+        pvals = [paired_p(e, task) for e in evals]
+        above = sum(1 for e, p in zip(evals, pvals) if p is not None and p < 0.05 and e["success"] > e["heuristic"]["success"])
         rows.append([
             task, lab, var, f"{len(evals)}/{len(cell.runs)}", _mean(actor, 1, 100.0), _mean(heur, 1, 100.0),
             _mean([a - h for a, h in zip(actor, heur)], 1, 100.0),
-            ", ".join(f"{e['paired']['mcnemar_p']:.2g}" for e in evals), f"{above}/{len(evals)}",
+            ", ".join(_p(p) for p in pvals), f"{above}/{len(evals)}",
             "/".join(map(str, sorted({e["episodes"] for e in evals}))),
             _mean([r.get("total_frames") for r in cell.runs], 0),
         ])

@@ -205,7 +205,8 @@ def evaluate_run(
         checkpoint: a ``ckpt_*`` directory; default: the latest.
         heuristic: also play the run's heuristic (its variant or user source) on the same
             episodes; ``"paired"`` then counts the episodes both, only the actor, only the
-            heuristic and neither solved, with the exact McNemar p-value (``"mcnemar_p"``).
+            heuristic and neither solved, with the exact McNemar p-value (``"mcnemar_p"``) and
+            ``"same_episodes": True`` (each episode started alike for both; otherwise it raises).
         outcomes: also say how the episodes went (``"outcomes"``:
             :func:`~torchrl_sherpa.evaluation.summarize_outcomes`, with per-episode lists).
         gamma: the discount of the outcomes' returns; default: the run's ``optim.gamma``.
@@ -259,5 +260,6 @@ def evaluate_run(
             "heuristic_only": sum(b and not a for a, b in pairs), "neither": sum(not a and not b for a, b in pairs),
         }
         paired["mcnemar_p"] = mcnemar_exact(paired["actor_only"], paired["heuristic_only"])
+        paired["same_episodes"] = True  # checked above: the report trusts no older Panda pairs
         result["paired"] = paired
     return result
