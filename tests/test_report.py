@@ -227,6 +227,10 @@ def test_panda_pairs_written_before_their_episodes_were_checked_read_unpaired(tm
     assert row["McNemar p per seed"] == "unpaired, 0.0001" and row["seeds above (p < 0.05)"] == "1/2"
     header, rows = lever_table(collect(load_summaries(tmp_path)), variant="inferior")
     assert {r[1]: dict(zip(header, r)) for r in rows}["sherpa@fast"]["McNemar p"] == "unpaired, 0.0001"
+    # a seed with no final evaluation: the row says how many seeds its final columns average
+    _write(tmp_path, {**_summary("PandaPush-v3", "sherpa@fast", 2, [0.0, 0.5, 0.9], variant="inferior"), "total_frames": 100})
+    header, rows = lever_table(collect(load_summaries(tmp_path)), variant="inferior")
+    assert {r[1]: dict(zip(header, r)) for r in rows}["sherpa@fast"]["seeds"] == "3 (2 evaluated)"
 
 
 def test_runs_in_progress_read_the_budget_a_resume_asked_for(tmp_path):

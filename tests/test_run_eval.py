@@ -155,8 +155,12 @@ def test_evaluate_run_refuses_what_it_cannot_measure(tiny_sweep, tmp_path):
     shutil.copy(tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0" / "config.yaml", tmp_path)
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         evaluate_run(tmp_path, episodes=1)
-    with pytest.raises(ValueError, match="episodes"):
-        evaluate_run(tmp_path, episodes=0)
+    for bad, match in ((0, "episodes=0: must be an integer >= 1"), ("abc", "episodes='abc': must be an integer"),
+                       (True, "episodes=True")):
+        with pytest.raises(ValueError, match=match):
+            evaluate_run(tmp_path, episodes=bad)
+    with pytest.raises(ValueError, match="num_envs=2.5"):
+        evaluate_run(tmp_path, episodes=4, num_envs=2.5)
 
 
 def test_eval_run_cli_writes_json(tiny_sweep, tmp_path):

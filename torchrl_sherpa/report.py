@@ -9,8 +9,10 @@
   heuristic as a horizontal line), **Fig. 4** (segment counts: ``sherpa-seg<n>`` and ``sherpa``)
   and **Fig. 5** (superior vs inferior heuristic) where those runs exist.
 
-Everything is read from ``summary.json`` files: ``task``, ``label``, ``variant``, ``seed``,
-``eval_curve``, ``max_success``, ``auc``, ``heuristic_success``.
+Tables I and II and the figures are read from ``summary.json`` files: ``task``, ``label``,
+``variant``, ``seed``, ``eval_curve``, ``max_success``, ``auc``, ``heuristic_success``. The
+presets, final-actor and milestone tables (:mod:`~torchrl_sherpa.screening`) also read each
+run's final 500-episode ``eval_*.json`` (``recipes/eval_run.py``).
 
 Examples:
     >>> fmt(83.8, 2.5, 1), fmt(43.8, None, 2)

@@ -102,8 +102,9 @@ def _row(label: str, runs: list[dict]) -> list[str]:
         f"{int(np.mean(reached))}" + ("" if len(reached) == len(reach) else f" ({len(reached)}/{len(reach)} seeds)"))
     loads = [r.get("load_avg") for r in runs]
     cpus = sorted({int(r.get("host_cpus") or 0) for r in runs} - {0})
+    evaluated = sum(a is not None for a in actor)  # the final columns average these seeds only
     return [
-        label, str(len(runs)), _mean(actor, 1, 100.0), _mean(heur, 1, 100.0),
+        label, str(len(runs)) if evaluated in (0, len(runs)) else f"{len(runs)} ({evaluated} evaluated)", _mean(actor, 1, 100.0), _mean(heur, 1, 100.0),
         (_p(pvals[0], 3) if len(pvals) == 1 else ", ".join(_p(v) for v in pvals) or "–"),
         "/".join(map(str, episodes)) or "–",
         _mean([r.get("max_success") for r in runs], 1), _mean([r.get("auc") for r in runs], 1), reach_s,

@@ -227,8 +227,9 @@ def evaluate_run(
         >>> r["success"], r["ci95"]  # doctest: +SKIP
         (1.0, [0.839, 1.0])
     """
-    if episodes < 1 or num_envs < 1:
-        raise ValueError(f"episodes ({episodes}) and num_envs ({num_envs}) must be >= 1.")
+    for name, v in (("episodes", episodes), ("num_envs", num_envs)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name}={v!r}: must be an integer >= 1.")
     rundir, cfg = _learned_run(run_dir)
     task = cfg.env.task
     path = _checkpoint(rundir, checkpoint)
