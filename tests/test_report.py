@@ -88,6 +88,17 @@ def test_table_i_norm_leaves_out_a_cell_with_no_auc_whichever_method_has_it(tmp_
         assert {r[0]: r[5] for r in rows} == {"sherpa": f"{20 / 40:.3f}", "herpa": "1.000", "heuristic": "–"}
 
 
+def test_a_cell_whose_seeds_ran_different_budgets_is_named_in_the_report(synthetic, tmp_path):
+    s = json.loads((synthetic / "FetchPush-v4/sherpa/superior/seed1/summary.json").read_text())
+    (synthetic / "FetchPush-v4/sherpa/superior/seed1/summary.json").write_text(json.dumps({**s, "total_frames": 200}))
+    result = write_report(synthetic, tmp_path / "out")
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "## Cells whose seeds ran different budgets" in md
+    assert "- FetchPush-v4 / sherpa / superior: seed 0 0, seed 1 200 frames" in md
+    assert json.loads((tmp_path / "out" / "results.json").read_text())["mixed_budgets"] == [
+        "FetchPush-v4 / sherpa / superior: seed 0 0, seed 1 200 frames"] and result["runs"] == 9
+
+
 def test_a_report_for_a_variant_no_run_used_names_the_variants_there(synthetic, tmp_path):
     with pytest.raises(ValueError, match=r"variant='superiour'.*inferior, superior"):
         write_report(synthetic, tmp_path / "out", variant="superiour")

@@ -38,7 +38,7 @@ from torchrl_sherpa.training.labels import DEFAULT_SEGMENTS, parse_method_label,
 from torchrl_sherpa.training.methods import get_method
 from torchrl_sherpa.training.rundir import RunDir
 
-__all__ = ["Cell", "collect", "fmt", "load_summaries", "table_i", "table_ii", "write_report"]
+__all__ = ["Cell", "collect", "fmt", "load_summaries", "mixed_budgets", "table_i", "table_ii", "write_report"]
 
 log = logging.getLogger(__name__)
 
@@ -359,6 +359,25 @@ def _segment_table(cells, variant: str):
     return header, rows
 
 
+def mixed_budgets(cells: dict[tuple[str, str, str], Cell]) -> list[str]:
+    """One line per (task, label, variant) whose seeds ran different ``total_frames``: a cell
+    of Table I then averages runs of different lengths.
+
+    Examples:
+        >>> c = Cell("PandaPush-v3", "sherpa", "superior", [{"seed": 0, "total_frames": 50000},
+        ...                                                  {"seed": 1, "total_frames": 100000}])
+        >>> mixed_budgets({("PandaPush-v3", "sherpa", "superior"): c})
+        ['PandaPush-v3 / sherpa / superior: seed 0 50000, seed 1 100000 frames']
+    """
+    lines = []
+    for (task, label, variant), cell in sorted(cells.items()):
+        frames = [int(r.get("total_frames") or 0) for r in cell.runs]
+        if len(set(frames)) > 1:
+            seeds = ", ".join(f"seed {s} {f}" for s, f in sorted(zip(cell.seeds, frames)))
+            lines.append(f"{task} / {label} / {variant}: {seeds} frames")
+    return lines
+
+
 def write_report(
     root: str | os.PathLike, out: str | os.PathLike, variant: str = "superior", wandb_run=None
 ) -> dict:
@@ -431,6 +450,11 @@ def write_report(
     if progress:
         md.append("## Runs in progress (no summary yet; not in the tables above)\n")
         md.append(_markdown(["task", "label", "heuristic", "seed", "frames (last checkpoint)", "run"], progress))
+    mixed = mixed_budgets(cells)
+    if mixed:
+        md.append("## Cells whose seeds ran different budgets\n")
+        md.append("Their Max and AUC average runs of different lengths (each AUC over its own budget).\n")
+        md += [f"- {line}\n" for line in mixed]
     if duplicates:
         md.append("## Duplicate runs\n")
         md.append("Two summaries of one seed: the one that ran more frames (then the newer file) is used.\n")
@@ -446,6 +470,7 @@ def write_report(
                    "max_success": c.stat("max_success"), "auc": c.stat("auc")} for c in cells.values()],
         "tables": {k: {"header": h, "rows": r} for k, (h, r) in tables.items()},
         "in_progress": progress,
+        "mixed_budgets": mixed,
     }
     (out / "results.json").write_text(json.dumps(results, indent=2))
     if wandb_run is not None:
