@@ -82,6 +82,25 @@ def test_grid_fields_cannot_be_overridden_directly():
     assert grid == {"tasks": ["FetchReach-v4"], "methods": ["sherpa"], "seeds": ["0"]} and rest == ["eval.episodes=5"]
 
 
+@pytest.mark.parametrize("arg, match", [
+    ("tasks=[FetchPush-v9]", r"tasks: 'FetchPush-v9' is not a task; the tasks are FetchReach-v4, "),
+    ("seeds=[0,x]", r"seeds: 'x' is not an integer seed"),
+    ("variants=[superiour]", r"variants: 'superiour' is not a heuristic variant; the variants are superior, inferior"),
+    ("seeds=[0,1", r"'seeds=\[0,1' is not a Hydra list .*write e.g. seeds=\[a,b\]"),
+])
+def test_a_grid_no_run_could_take_is_refused_before_launching(arg, match):
+    base = {"tasks": "tasks=[FetchReach-v4]", "methods": "methods=[sherpa]"}
+    base[arg.partition("=")[0]] = arg
+    with pytest.raises(SweepError, match=match):
+        parse_sweep_args(list(base.values()))
+
+
+def test_a_preset_grid_cannot_override_the_grid_in_its_overrides(tmp_path):
+    (tmp_path / "bad.yaml").write_text("tasks: [FetchReach-v4]\nmethods: [sherpa]\noverrides: [seed=3]\n")
+    with pytest.raises(SweepError, match=r"'seed=3' \(in preset 'bad'.s overrides\) would override the grid"):
+        parse_sweep_args(["preset=bad"], presets_dir=tmp_path)
+
+
 PRESETS = ROOT / "recipes" / "sweeps"
 def _registered() -> tuple[str, ...]:
     from torchrl_sherpa.training import METHODS

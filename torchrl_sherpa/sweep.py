@@ -97,8 +97,13 @@ def write_method_labels(labels: Sequence[str], root: str | os.PathLike) -> Path:
 
 def _parse_list(arg: str) -> list[str]:
     from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import OverrideParseException
 
-    (override,) = OverridesParser.create().parse_overrides([arg])
+    key = arg.partition("=")[0]
+    try:
+        (override,) = OverridesParser.create().parse_overrides([arg])
+    except OverrideParseException as err:
+        raise SweepError(f"{arg!r} is not a Hydra list ({str(err).splitlines()[0]}); write e.g. {key}=[a,b].") from None
     value = override.value()
     if not isinstance(value, list):
         value = [value]
@@ -144,6 +149,8 @@ def parse_sweep_args(
         key, eq, value = arg.partition("=")
         if eq and key == "preset":
             pgrid, prest = load_preset(value, presets_dir)
+            for o in prest:
+                _refuse_owned(o, f"preset {value!r}'s overrides")
             grid = {**pgrid, **grid}
             rest = prest + rest
             continue
@@ -153,17 +160,38 @@ def parse_sweep_args(
                 raise SweepError(f"{key}= is empty: give at least one value, e.g. {key}=[...].")
             grid[key] = values
             continue
-        bare = key.lstrip("+~")
-        if eq and bare in _OWNED:
-            raise SweepError(
-                f"{arg!r} would override the grid: use {_OWNED[bare]}=[...] of recipes/sweep.py instead."
-            )
+        _refuse_owned(arg, "the command line")
         rest.append(arg)
     for key in ("tasks", "methods"):
         if key not in grid:
             raise SweepError(f"recipes/sweep.py needs {key}=[...], e.g. tasks=[FetchPush-v4] methods=[sherpa].")
     grid.setdefault("seeds", ["0"])
+    _check_grid(grid)
     return grid, rest
+
+
+def _refuse_owned(arg: str, where: str) -> None:
+    key, eq, _ = arg.partition("=")
+    bare = key.lstrip("+~")
+    if eq and bare in _OWNED:
+        raise SweepError(f"{arg!r} (in {where}) would override the grid: use {_OWNED[bare]}=[...] of "
+                         "recipes/sweep.py instead.")
+
+
+def _check_grid(grid: dict[str, list[str]]) -> None:
+    """Refuse, before anything launches, a task, seed or heuristic variant no run could take."""
+    from torchrl_sherpa.envs import TASKS
+    from torchrl_sherpa.heuristics import VARIANTS
+
+    for task in grid["tasks"]:
+        if task not in TASKS:
+            raise SweepError(f"tasks: {task!r} is not a task; the tasks are {', '.join(TASKS)}.")
+    for seed in grid["seeds"]:
+        if not seed.lstrip("-").isdigit():
+            raise SweepError(f"seeds: {seed!r} is not an integer seed; write e.g. seeds=[0,1,2].")
+    for variant in grid.get("variants", []):
+        if variant not in VARIANTS:
+            raise SweepError(f"variants: {variant!r} is not a heuristic variant; the variants are {', '.join(VARIANTS)}.")
 
 
 def _sweep_dir(rest: Sequence[str]) -> tuple[Path, list[str]]:
