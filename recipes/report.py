@@ -6,6 +6,11 @@ seeds, Norm), ``curves_<task>.png`` (Fig. 3), ``segments_<task>.png`` (Fig. 4, w
 variants exist), the presets, final-actor (the actor against its heuristic on the same
 500 episodes) and milestone tables where runs have an ``eval_*.json``, and ``results.json``. ``--wandb`` also logs the tables (``wandb.Table``) and
 figures to a W&B run (offline without an API key, or with ``WANDB_MODE=offline``).
+
+``--archive`` first copies every run's record (configs, summaries, ``eval_*.json``, logs, CSV
+scalars; no checkpoints or videos) into ``<out>/runs/``, beside what earlier archives put there,
+and reports from that copy: ``python recipes/report.py <out>/runs --out <out>`` regenerates the
+same tables after the run directories are gone.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import os
 import sys
 
 from torchrl_sherpa.report import write_report
+from torchrl_sherpa.training.rundir import archive_runs
 
 
 def main(argv: list[str]) -> int:
@@ -25,7 +31,20 @@ def main(argv: list[str]) -> int:
     p.add_argument("--wandb", action="store_true", help="also log tables and figures to W&B")
     p.add_argument("--project", default="torchrl_sherpa", help="W&B project")
     p.add_argument("--name", default=None, help="W&B run name (default: report)")
+    p.add_argument("--archive", action="store_true",
+                   help="copy each run's record (no checkpoints) to <out>/runs/ first and report from there")
     args = p.parse_args(argv)
+    runs = args.runs
+    if args.archive:
+        runs = os.path.join(args.out, "runs")
+        try:
+            records = archive_runs(args.runs, runs)
+        except (FileNotFoundError, ValueError) as err:
+            print(f"report: {err}", file=sys.stderr)
+            return 2
+        left = sum(len(r["left_out"]) for r in records)
+        print(f"report: archived {len(records)} run records from {args.runs} to {runs}"
+              + (f" ({left} files over the size cap left out: see their record.json)" if left else ""))
     run = None
     if args.wandb:
         import wandb
@@ -37,7 +56,7 @@ def main(argv: list[str]) -> int:
         run = wandb.init(project=args.project, name=args.name or "report", job_type="report",
                          dir=args.out, mode=mode)
     try:
-        result = write_report(args.runs, args.out, variant=args.variant, wandb_run=run)
+        result = write_report(runs, args.out, variant=args.variant, wandb_run=run)
     except (FileNotFoundError, ValueError) as err:  # no runs, or a --variant no run used
         print(f"report: {err}", file=sys.stderr)
         return 2

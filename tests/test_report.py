@@ -252,9 +252,77 @@ def test_runs_in_progress_read_the_budget_a_resume_asked_for(tmp_path):
 
     run = tmp_path / "PandaPush-v3" / "sherpa" / "superior" / "seed1"
     (run / "checkpoints" / "ckpt_000000020990").mkdir(parents=True)
+    (run / "checkpoints" / "ckpt_000000020990" / "state.pt").write_bytes(b"")  # complete
+    (run / "checkpoints" / "ckpt_000000030000.tmp").mkdir()  # a save cut off mid-write does not count
     (run / "config.yaml").write_text(OmegaConf.to_yaml(make_config(["env.task=PandaPush-v3", "seed=1",
                                                                     "collector.total_frames=20000"])))
     assert runs_in_progress(tmp_path)[0][4] == "20990 of 20000"
     for n in (1, 2):  # a finished 20k screen run taken on to 50k, then resumed again
         (run / f"config.resume-{n}.yaml").write_text("collector:\n  total_frames: 50000\n")
     assert runs_in_progress(tmp_path) == [["PandaPush-v3", "sherpa", "superior", "1", "20990 of 50000", str(run)]]
+
+
+def _report_tables(out: Path) -> dict:
+    results = json.loads((out / "results.json").read_text())
+    return {"tables": results["tables"], "cells": results["cells"], "runs": results["runs"]}
+
+
+def test_archived_records_regenerate_the_report_without_the_run_directories(tiny_sweep, tmp_path):
+    env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1")
+
+    def report(*args):
+        proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "report.py"), *map(str, args)],
+                              capture_output=True, text=True, env=env, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        return proc.stdout
+
+    src = tmp_path / "runs"
+    import shutil
+
+    shutil.copytree(tiny_sweep, src)
+    report(src, "--out", tmp_path / "direct", "--variant", "superior")
+    out = report(src, "--out", tmp_path / "block", "--archive")
+    assert "archived 8 run records" in out
+    archived = tmp_path / "block" / "runs"
+    assert not list(archived.rglob("checkpoints")) and not list(archived.rglob("state.pt"))
+    record = json.loads((archived / "FetchReach-v4" / "sherpa" / "superior" / "seed0" / "record.json").read_text())
+    assert record["last_checkpoint_frames"] == 200 and record["left_out"] == []
+    assert {"config.yaml", "summary.json", ".hydra/overrides.yaml"} <= set(record["files"])
+    assert record["copied_from"] == str((src / "FetchReach-v4" / "sherpa" / "superior" / "seed0").resolve())
+    shutil.rmtree(src)  # the machine is gone: the copy alone gives the same tables
+    report(archived, "--out", tmp_path / "again")
+    assert _report_tables(tmp_path / "again") == _report_tables(tmp_path / "block") == _report_tables(tmp_path / "direct")
+    assert f"# Results from `{archived}`" in (tmp_path / "again" / "report.md").read_text()
+
+
+def test_an_archived_run_in_progress_keeps_its_frames_and_big_files_are_named_not_copied(tmp_path):
+    from omegaconf import OmegaConf
+
+    from torchrl_sherpa.screening import runs_in_progress
+    from torchrl_sherpa.training.config import make_config
+    from torchrl_sherpa.training.rundir import RunDir, archive_runs
+
+    root, dest = tmp_path / "runs", tmp_path / "archive"
+    run = root / "PandaPush-v3" / "sherpa" / "inferior" / "seed2"
+    (run / "checkpoints" / "ckpt_000000050000").mkdir(parents=True)
+    (run / "checkpoints" / "ckpt_000000050000" / "state.pt").write_bytes(b"x")
+    cfg = make_config(["env.task=PandaPush-v3", "seed=2", "heuristic.variant=inferior", "collector.total_frames=100000"])
+    (run / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+    (run / "sherpa_sac.log").write_text("x" * 200_000)
+    (run / "videos").mkdir()
+    (run / "videos" / "eval_0.mp4").write_bytes(b"v")
+    (record,) = archive_runs(root, dest, max_bytes=100_000)
+    assert record["files"] == ["config.yaml"] and record["left_out"] == ["sherpa_sac.log (200000 bytes > max_bytes=100000)"]
+    copy = dest / "PandaPush-v3" / "sherpa" / "inferior" / "seed2"
+    assert sorted(p.name for p in copy.iterdir()) == ["config.yaml", "record.json"]
+    assert RunDir(copy).last_frames() == 50000 and RunDir(tmp_path).last_frames() is None
+    assert runs_in_progress(dest) == [["PandaPush-v3", "sherpa", "inferior", "2", "50000 of 100000", str(copy)]]
+    # archiving again, after the run finished, brings its summary; a record is never archived into itself
+    (run / "summary.json").write_text("{}")
+    archive_runs(root, dest)
+    assert (copy / "summary.json").is_file() and runs_in_progress(dest) == []
+    with pytest.raises(ValueError, match="is the runs tree itself"):
+        archive_runs(root, root)
+    with pytest.raises(FileNotFoundError, match="not a run directory"):
+        RunDir(tmp_path / "nothing").copy_record(dest / "x")
+    assert archive_runs(root, root / "archive") and not list((root / "archive").rglob("archive"))

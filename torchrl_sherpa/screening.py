@@ -197,19 +197,20 @@ def milestone_table(cells: dict[tuple[str, str, str], Any]):
 def runs_in_progress(root: str | Path) -> list[list[str]]:
     """``[task, label, heuristic, seed, frames of the last checkpoint, run dir]`` of every run
     under ``root`` that has a config and checkpoints but no ``summary.json`` (stopped or still
-    running: resume it with ``resume=<run dir>``)."""
+    running: resume it with ``resume=<run dir>``), or is the copied record of one."""
     from torchrl_sherpa.training.labels import config_label, heuristic_id
     from torchrl_sherpa.training.rundir import RunDir
 
     rows = []
     for cfg_path in sorted(Path(root).rglob("config.yaml")):
         d = cfg_path.parent
-        ckpts = sorted(d.glob("checkpoints/ckpt_*"))
-        if (d / "summary.json").is_file() or not ckpts:
+        if ".hydra" in d.parts or (d / "summary.json").is_file():
             continue
         try:
+            frames = RunDir(d).last_frames()  # a copied record (``report.py --archive``) keeps the figure
+            if frames is None:
+                continue
             cfg = RunDir(d).current_config()  # a resume's budget, when one asked for more frames
-            frames = max(int(p.name.split("_")[-1]) for p in ckpts)
         except (ValueError, OSError):
             continue
         rows.append([cfg.env.task, config_label(cfg), heuristic_id(cfg.heuristic.variant, cfg.heuristic.get("source")),

@@ -45,7 +45,8 @@ from torchrl_sherpa.training.methods import (
 )
 from torchrl_sherpa.training.recording import record_run
 from torchrl_sherpa.training.run_eval import evaluate_heuristic, evaluate_run, load_actor
-from torchrl_sherpa.training.rundir import RunDir, RunState, RunSummary
+from torchrl_sherpa.training.rundir import RunDir, RunSummary
+from torchrl_sherpa.training.state import RunState
 from torchrl_sherpa.training.trainer import (
     SherpaRun,
     TrainingInterrupted,

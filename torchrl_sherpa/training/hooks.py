@@ -2,7 +2,7 @@
 check, the injection schedule and periodic checkpoints (eval videos and training metrics:
 :mod:`~torchrl_sherpa.training.observers`). Each registers itself on a :class:`~torchrl.trainers.Trainer`
 and, where it has state, is registered as a Trainer module so its state travels with the run's
-checkpoint (:class:`~torchrl_sherpa.training.rundir.RunState`).
+checkpoint (:class:`~torchrl_sherpa.training.state.RunState`).
 """
 
 from __future__ import annotations
@@ -352,7 +352,7 @@ class ScheduleStep:
 
 
 class CheckpointHook:
-    """Saves the run's :class:`~torchrl_sherpa.training.rundir.RunState` every ``every_frames``
+    """Saves the run's :class:`~torchrl_sherpa.training.state.RunState` every ``every_frames``
     collected frames into ``<run>/checkpoints`` (the last ``keep`` are kept).
 
     Registered at ``post_steps_log`` after the :class:`EvalHook`, so a checkpoint written at a

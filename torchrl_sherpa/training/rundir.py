@@ -6,34 +6,26 @@
   Everything that reads or writes those files goes through it (trainer, ``eval_run``,
   ``record``, ``report``).
 * :class:`RunSummary` is ``summary.json``, written in one place (:meth:`RunDir.write_summary`).
-* :class:`RunState` is the set of a run's stateful parts by name (loss, optimiser, policy, hooks,
-  generators, global RNG, replay buffers), saved and restored by one checkpoint, with the run's
-  full config inside and checked on resume.
+* What a checkpoint holds is :class:`~torchrl_sherpa.training.state.RunState`'s.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
-import logging
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import torch
 from omegaconf import DictConfig, OmegaConf
-from torchrl.checkpoint import GlobalRNGState
 
-from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints, load_checkpoint, save_checkpoint
+from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints
 from torchrl_sherpa.training.summary import RunSummary
 
 __all__ = [
-    "RESUME_SAFE_KEYS", "ResumeRefused", "RunDir", "RunDirLocked", "RunState", "RunSummary", "config_changes",
-    "refuse_unsafe",
+    "RECORD_PATTERNS", "RESUME_SAFE_KEYS", "ResumeRefused", "RunDir", "RunDirLocked", "RunSummary",
+    "archive_runs", "config_changes", "refuse_unsafe",
 ]
-
-log = logging.getLogger(__name__)
 
 #: config keys a resume may change (recorded in ``config.resume-<n>.yaml``); any other
 #: difference from the run's stored config is refused
@@ -47,6 +39,16 @@ RESUME_SAFE_KEYS = (
     # where the envs step (a worker or this process), not what is collected or computed
     "collector.asynchronous",
 )
+
+
+#: a run's record: what :meth:`RunDir.copy_record` copies (relative globs; checkpoints, videos,
+#: W&B folders and the lock stay behind)
+RECORD_PATTERNS = (
+    "config.yaml", "config.resume-*.yaml", "summary.json", "summary_*frames.json", "eval_*.json", ".hydra/*.yaml",
+    "*.log", "*/scalars/*.csv",
+)
+#: written by :meth:`RunDir.copy_record` into the copy: where it came from, when, the last checkpoint
+RECORD_FILE = "record.json"
 
 
 def _flat(container: dict, prefix: str = "") -> dict[str, Any]:
@@ -200,9 +202,90 @@ class RunDir:
         larger budget reads as in progress until it ends); returns the new path."""
         return self.summary_path.rename(self.path / f"summary_{frames}frames.json")
 
+    def last_frames(self) -> int | None:
+        """Frames of the last checkpoint, or of the last one the original had when this is a
+        copied record (:meth:`copy_record`); ``None`` if neither."""
+        ckpt = self.latest_checkpoint()
+        if ckpt is not None:
+            return int(ckpt.name.split("_")[-1])
+        record = self.path / RECORD_FILE
+        if record.is_file():
+            return json.loads(record.read_text()).get("last_checkpoint_frames")
+        return None
+
+    def copy_record(self, dest: str | os.PathLike, max_bytes: int = 5_000_000) -> dict:
+        """Copies the run's record (:data:`RECORD_PATTERNS`: configs, summaries, ``eval_*.json``,
+        logs, CSV scalars; files over ``max_bytes`` left out and named) into ``dest``, with
+        ``record.json`` saying where it came from and the last checkpoint's frames, so
+        ``report.py`` regenerates its tables from the copy after the run directory is gone.
+        Files already in ``dest`` are replaced; modification times are kept. Returns the record.
+
+        Examples:
+            >>> import tempfile
+            >>> src, dst = Path(tempfile.mkdtemp()), Path(tempfile.mkdtemp()) / "copy"
+            >>> _ = (src / "config.yaml").write_text("seed: 0\\n")
+            >>> rec = RunDir(src).copy_record(dst)
+            >>> rec["files"], rec["last_checkpoint_frames"], (dst / "config.yaml").is_file()
+            (['config.yaml'], None, True)
+        """
+        import datetime
+        import shutil
+
+        if not self.config_path.is_file():
+            raise FileNotFoundError(f"{self.path} is not a run directory (no config.yaml).")
+        dest = Path(dest)
+        if dest.resolve() == self.path.resolve():
+            raise ValueError(f"copy_record: dest {dest} is the run directory itself.")
+        files, left_out = [], []
+        for pattern in RECORD_PATTERNS:
+            for src in sorted(self.path.glob(pattern)):
+                rel = src.relative_to(self.path).as_posix()
+                if not src.is_file() or rel == RECORD_FILE:
+                    continue
+                if src.stat().st_size > max_bytes:
+                    left_out.append(f"{rel} ({src.stat().st_size} bytes > max_bytes={max_bytes})")
+                    continue
+                (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(src, dest / rel)
+                files.append(rel)
+        record = {"copied_from": str(self.path.resolve()),
+                  "copied_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                  "last_checkpoint_frames": self.last_frames(), "files": files, "left_out": left_out}
+        dest.mkdir(parents=True, exist_ok=True)
+        _atomic_write(dest / RECORD_FILE, json.dumps(record, indent=2))
+        return record
+
     def eval_path(self, frames: int, episodes: int, seed: int) -> Path:
         """Where ``eval_run`` writes its JSON for a checkpoint."""
         return self.path / f"eval_{frames}frames_{episodes}ep_seed{seed}.json"
+
+
+def archive_runs(root: str | os.PathLike, dest: str | os.PathLike, max_bytes: int = 5_000_000) -> list[dict]:
+    """:meth:`RunDir.copy_record` of every run under ``root`` (each ``config.yaml`` outside a
+    ``.hydra`` folder) into the same relative place under ``dest``: a runs tree of records that
+    ``recipes/report.py`` reads like the original. Returns the records, in path order.
+
+    Examples:
+        >>> import tempfile
+        >>> root, dest = Path(tempfile.mkdtemp()), Path(tempfile.mkdtemp())
+        >>> run = root / "FetchPush-v4" / "sherpa" / "superior" / "seed0"
+        >>> run.mkdir(parents=True)
+        >>> _ = (run / "config.yaml").write_text("seed: 0\\n")
+        >>> [r["files"] for r in archive_runs(root, dest)], (dest / "FetchPush-v4/sherpa/superior/seed0").is_dir()
+        ([['config.yaml']], True)
+    """
+    root, dest = Path(root), Path(dest)
+    if not root.is_dir():
+        raise FileNotFoundError(f"archive_runs: {root} is not a directory.")
+    if dest.resolve() == root.resolve():
+        raise ValueError(f"archive_runs: dest {dest} is the runs tree itself.")
+    records = []  # a dest inside root: the copies already there are not copied again
+    for cfg in sorted(root.rglob("config.yaml")):
+        run = cfg.parent
+        if ".hydra" in run.parts or dest.resolve() in (run.resolve(), *run.resolve().parents):
+            continue
+        records.append(RunDir(run).copy_record(dest / run.relative_to(root), max_bytes=max_bytes))
+    return records
 
 
 def _atomic_write(path: Path, text: str) -> Path:
@@ -223,120 +306,3 @@ def refuse_unsafe(changes: dict[str, tuple[Any, Any]], what: str) -> None:
         listed = "; ".join(f"{k}: {old!r} -> {new!r}" for k, (old, new) in refused.items())
         raise ResumeRefused(f"{what} ({listed}). A resume may change only {', '.join(RESUME_SAFE_KEYS)}; "
                             "start a new run directory for the others.")
-
-
-class _Attr:
-    """``state_dict`` / ``load_state_dict`` over plain attributes of an object (counters)."""
-
-    def __init__(self, obj: Any, *names: str) -> None:
-        self.obj, self.names = obj, names
-
-    def state_dict(self) -> dict:
-        return {n: getattr(self.obj, n) for n in self.names if hasattr(self.obj, n)}
-
-    def load_state_dict(self, state: dict) -> None:
-        for n, v in state.items():
-            setattr(self.obj, n, v)
-
-
-class _Generators:
-    """The run's own ``torch.Generator`` objects, restored in place (the replay buffers share theirs)."""
-
-    def __init__(self, generators: dict[str, torch.Generator]) -> None:
-        self.generators = generators
-
-    def state_dict(self) -> dict:
-        return {k: g.get_state() for k, g in self.generators.items()}
-
-    def load_state_dict(self, state: dict) -> None:
-        for k, s in state.items():
-            self.generators[k].set_state(s)
-
-
-@dataclass
-class RunState:
-    """A run's stateful parts, by name; :meth:`save` writes them all, :meth:`restore` reads them.
-
-    Each part has ``state_dict`` / ``load_state_dict``; ``attrs`` adds plain counters of an
-    object (``{"target_updater": (updater, "counter")}``), ``generators`` the run's
-    ``torch.Generator`` objects, and the process-global RNGs (TorchRL's ``GlobalRNGState``)
-    travel too. ``buffers`` are dumped beside the state file as their filled rows
-    (:func:`~torchrl_sherpa.checkpoint.save_checkpoint`). The run's full config goes in as
-    ``"config"`` and :meth:`check_config` compares it on resume.
-
-    Examples:
-        >>> import tempfile
-        >>> from omegaconf import OmegaConf
-        >>> cfg = OmegaConf.create({"env": {"task": "T"}, "method": "m", "seed": 0})
-        >>> lin = torch.nn.Linear(2, 1)
-        >>> st = RunState(cfg, parts={"net": lin})
-        >>> path = st.save(tempfile.mkdtemp(), frames=10)
-        >>> st.restore(path)["frames"]
-        10
-    """
-
-    cfg: DictConfig
-    parts: dict[str, Any] = field(default_factory=dict)
-    attrs: dict[str, tuple] = field(default_factory=dict)
-    generators: dict[str, torch.Generator] = field(default_factory=dict)
-    buffers: dict[str, Any] = field(default_factory=dict)
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    def _all_parts(self) -> dict[str, Any]:
-        parts = dict(self.parts)
-        parts.update({k: _Attr(obj, *names) for k, (obj, *names) in self.attrs.items()})
-        parts["generators"] = _Generators(self.generators)
-        parts["global_rng"] = GlobalRNGState()
-        return parts
-
-    def state_dict(self, frames: int) -> dict[str, Any]:
-        return {
-            "task": self.cfg.env.task, "method": self.cfg.method, "seed": int(self.cfg.seed), "frames": int(frames),
-            "config": OmegaConf.to_container(self.cfg, resolve=True),
-            "parts": {k: p.state_dict() for k, p in self._all_parts().items()},
-            **{k: v() if callable(v) else v for k, v in self.meta.items()},  # a callable: read at save time
-        }
-
-    def save(self, checkpoints_dir: str | os.PathLike, frames: int, keep: int = 2) -> Path:
-        return save_checkpoint(checkpoints_dir, frames, self.state_dict(frames), buffers=self.buffers, keep=keep)
-
-    def check_config(self, state: dict, where: Any) -> dict[str, tuple[Any, Any]]:
-        """Refuses a checkpoint of another run; returns the safe changes (:data:`RESUME_SAFE_KEYS`)."""
-        for key, want in (("task", self.cfg.env.task), ("method", self.cfg.method)):
-            if state.get(key) != want:
-                raise CheckpointError(
-                    f"Checkpoint {where} is from {key}={state.get(key)!r}, but this run has {key}={want!r}: "
-                    "resume with the config it was written with, or start a new run directory."
-                )
-        if "config" not in state:  # written before checkpoints held their config
-            log.warning("checkpoint %s holds no config: only its task and method were checked", where)
-            return {}
-        changes = config_changes(state["config"], self.cfg, known_only=True)
-        refuse_unsafe(changes, f"Checkpoint {where} was written with another config")
-        return changes
-
-    def restore(self, checkpoint: str | os.PathLike) -> dict[str, Any]:
-        """Loads a checkpoint into the parts (and the buffers); returns the raw state."""
-        state = load_checkpoint(checkpoint, buffers=self.buffers)
-        self.check_config(state, checkpoint)
-        parts = self._all_parts()
-        if "parts" not in state:
-            state["parts"] = _legacy_parts(state)
-        missing = [k for k in parts if k not in state["parts"]]
-        if missing:
-            raise CheckpointError(f"Checkpoint {checkpoint} lacks the state of {', '.join(missing)}.")
-        for k, p in parts.items():
-            p.load_state_dict(state["parts"][k])
-        return state
-
-
-def _legacy_parts(state: dict) -> dict:
-    """The parts of a checkpoint written before :class:`RunState` (same format version, flat keys)."""
-    rng = state.get("rng", {})
-    counter = state.get("target_updater_counter")
-    return {
-        "loss": state["loss"], "policy": state["policy"], "optimizer": state["optimizer"],
-        "stepper": state["stepper"], "eval": state["eval"], "replay": {"routed_frames": state["routed_frames"]},
-        "target_updater": {} if counter is None else {"counter": counter}, "generators": {},
-        "global_rng": {"python": rng["python"], "numpy": rng["numpy"], "torch_cpu": rng["torch"]},
-    }

@@ -35,13 +35,7 @@ from torchrl_sherpa.normalization import fit_obs_norm
 from torchrl_sherpa.training.collection import TrainEnvFactory
 from torchrl_sherpa.training.config import SherpaConfig, resolve_device, validate_config
 from torchrl_sherpa.training.levers import autocast_dtype
-from torchrl_sherpa.training.factories import (
-    make_collector,
-    make_logger,
-    make_optimizer,
-    make_target_updater,
-    running_norms,
-)
+from torchrl_sherpa.training.factories import make_collector, make_logger, make_optimizer, make_target_updater, running_norms
 from torchrl_sherpa.training.hooks import (
     CheckpointHook,
     EvalHook,
@@ -55,7 +49,8 @@ from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.observers import TrainMetrics, VideoHook
 from torchrl_sherpa.training.methods import BuildContext, build_method, get_method
 from torchrl_sherpa.training.resume import extends_finished_run, resume_config, resume_point, resume_target
-from torchrl_sherpa.training.rundir import RunDir, RunState, RunSummary
+from torchrl_sherpa.training.rundir import RunDir, RunSummary
+from torchrl_sherpa.training.state import RunState
 
 __all__ = ["SherpaRun", "TrainingInterrupted", "build_run", "restore_run", "task_heuristic", "train"]
 
