@@ -264,10 +264,19 @@ def test_runs_in_progress_read_the_budget_a_resume_asked_for(tmp_path):
 
 def _report_tables(out: Path) -> dict:
     results = json.loads((out / "results.json").read_text())
-    return {"tables": results["tables"], "cells": results["cells"], "runs": results["runs"]}
+    def under_runs(path):  # the same place under either runs tree
+        parts = Path(path).parts
+        return "/".join(parts[parts.index("runs") + 1:])
+
+    kept = sorted(under_runs(d["kept"]) for d in results["duplicates"])
+    return {"tables": results["tables"], "cells": results["cells"], "runs": results["runs"],
+            "in_progress": results["in_progress"], "kept": kept}
 
 
 def test_archived_records_regenerate_the_report_without_the_run_directories(tiny_sweep, tmp_path):
+    import shutil
+    import time
+
     env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1")
 
     def report(*args):
@@ -276,26 +285,42 @@ def test_archived_records_regenerate_the_report_without_the_run_directories(tiny
         assert proc.returncode == 0, proc.stderr[-3000:]
         return proc.stdout
 
-    src = tmp_path / "runs"
-    import shutil
-
+    src = tmp_path.resolve() / "runs"
     shutil.copytree(tiny_sweep, src)
-    report(src, "--out", tmp_path / "direct", "--variant", "superior")
+    run0 = src / "FetchReach-v4" / "sherpa" / "superior" / "seed0"
+    _final_eval(run0, 200, 0.9, 0.8, 0.01)  # the final-actor and milestone tables read eval files
+    dup = src / "older" / "FetchReach-v4" / "sherpa" / "superior" / "seed1"  # a second summary of one seed
+    shutil.copytree(src / "FetchReach-v4" / "sherpa" / "superior" / "seed1", dup)
+    old = time.time() - 3600
+    os.utime(dup / "summary.json", (old, old))  # older: the report keeps the first
+    going = src / "FetchReach-v4" / "sherpa-seg3" / "superior" / "seed1"
+    (going / "summary.json").unlink()  # stopped before its end: listed in progress
+    report(src, "--out", tmp_path / "direct")
     out = report(src, "--out", tmp_path / "block", "--archive")
-    assert "archived 8 run records" in out
+    assert "archived 9 run records" in out
     archived = tmp_path / "block" / "runs"
     assert not list(archived.rglob("checkpoints")) and not list(archived.rglob("state.pt"))
     record = json.loads((archived / "FetchReach-v4" / "sherpa" / "superior" / "seed0" / "record.json").read_text())
     assert record["last_checkpoint_frames"] == 200 and record["left_out"] == []
-    assert {"config.yaml", "summary.json", ".hydra/overrides.yaml"} <= set(record["files"])
-    assert record["copied_from"] == str((src / "FetchReach-v4" / "sherpa" / "superior" / "seed0").resolve())
-    shutil.rmtree(src)  # the machine is gone: the copy alone gives the same tables
+    assert {"config.yaml", "summary.json", "eval_200frames_500ep_seed0.json", ".hydra/overrides.yaml"} <= set(record["files"])
+    assert record["copied_from"] == str(run0)
+    shutil.rmtree(src)  # the machine is gone, and a checkout gives every file the same new time
+    now = time.time()
+    for p in archived.rglob("*"):
+        os.utime(p, (now, now + (1 if "older" in p.parts else 0)))
     report(archived, "--out", tmp_path / "again")
-    assert _report_tables(tmp_path / "again") == _report_tables(tmp_path / "block") == _report_tables(tmp_path / "direct")
+    direct = _report_tables(tmp_path / "direct")
+    assert direct["in_progress"][0][-1] == str(going) and direct["kept"] == ["FetchReach-v4/sherpa/superior/seed1"]
+    assert "final" in direct["tables"] and direct["tables"]["final"]["rows"]
+    assert _report_tables(tmp_path / "again") == direct
     assert f"# Results from `{archived}`" in (tmp_path / "again" / "report.md").read_text()
+    # the records of a results block are committed with it (a bare ``runs/`` is ignored elsewhere)
+    ignored = subprocess.run(["git", "check-ignore", "-q", "docs/results/block/runs/T/m/v/seed0/summary.json"], cwd=ROOT)
+    assert ignored.returncode == 1
+    assert subprocess.run(["git", "check-ignore", "-q", "runs/T/m/v/seed0/summary.json"], cwd=ROOT).returncode == 0
 
 
-def test_an_archived_run_in_progress_keeps_its_frames_and_big_files_are_named_not_copied(tmp_path):
+def test_an_archived_run_in_progress_keeps_its_frames_and_a_new_archive_replaces_its_record(tmp_path):
     from omegaconf import OmegaConf
 
     from torchrl_sherpa.screening import runs_in_progress
@@ -304,8 +329,12 @@ def test_an_archived_run_in_progress_keeps_its_frames_and_big_files_are_named_no
 
     root, dest = tmp_path / "runs", tmp_path / "archive"
     run = root / "PandaPush-v3" / "sherpa" / "inferior" / "seed2"
-    (run / "checkpoints" / "ckpt_000000050000").mkdir(parents=True)
-    (run / "checkpoints" / "ckpt_000000050000" / "state.pt").write_bytes(b"x")
+
+    def checkpoint(frames):
+        (run / "checkpoints" / f"ckpt_{frames:012d}").mkdir(parents=True)
+        (run / "checkpoints" / f"ckpt_{frames:012d}" / "state.pt").write_bytes(b"x")
+
+    checkpoint(50000)
     cfg = make_config(["env.task=PandaPush-v3", "seed=2", "heuristic.variant=inferior", "collector.total_frames=100000"])
     (run / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
     (run / "sherpa_sac.log").write_text("x" * 200_000)
@@ -316,13 +345,38 @@ def test_an_archived_run_in_progress_keeps_its_frames_and_big_files_are_named_no
     copy = dest / "PandaPush-v3" / "sherpa" / "inferior" / "seed2"
     assert sorted(p.name for p in copy.iterdir()) == ["config.yaml", "record.json"]
     assert RunDir(copy).last_frames() == 50000 and RunDir(tmp_path).last_frames() is None
-    assert runs_in_progress(dest) == [["PandaPush-v3", "sherpa", "inferior", "2", "50000 of 100000", str(copy)]]
-    # archiving again, after the run finished, brings its summary; a record is never archived into itself
+    # the row names the run to resume, not the copy
+    assert runs_in_progress(dest) == [["PandaPush-v3", "sherpa", "inferior", "2", "50000 of 100000", str(run.resolve())]]
+    # the run finishes and is evaluated: archived again, the copy has its summary and evaluation
     (run / "summary.json").write_text("{}")
+    (run / "eval_100000frames_500ep_seed0.json").write_text("{}")
     archive_runs(root, dest)
     assert (copy / "summary.json").is_file() and runs_in_progress(dest) == []
+    # then it goes on to 150,000 (its summary kept aside) and the evaluation is deleted: the copy follows
+    (run / "summary.json").rename(run / "summary_100000frames.json")
+    (run / "eval_100000frames_500ep_seed0.json").unlink()
+    (run / "config.resume-1.yaml").write_text("collector:\n  total_frames: 150000\n")
+    checkpoint(120000)
+    archive_runs(root, dest)
+    assert sorted(p.name for p in copy.iterdir()) == ["config.resume-1.yaml", "config.yaml", "record.json",
+                                                      "sherpa_sac.log", "summary_100000frames.json"]
+    assert runs_in_progress(dest)[0][4] == "120000 of 150000"
+    # a place that holds another run's record, or other files, is refused; so are trees inside each other
+    other = root / "PandaPush-v3" / "sherpa" / "inferior" / "seed3"
+    other.mkdir()
+    (other / "config.yaml").write_text("seed: 3\n")
+    with pytest.raises(ValueError, match="the record of another run"):
+        RunDir(other).copy_record(copy)
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="files that are not a run record"):
+        RunDir(other).copy_record(tmp_path / "busy")
     with pytest.raises(ValueError, match="is the runs tree itself"):
         archive_runs(root, root)
+    with pytest.raises(ValueError, match="lies inside dest"):
+        archive_runs(root / "PandaPush-v3", root)
     with pytest.raises(FileNotFoundError, match="not a run directory"):
         RunDir(tmp_path / "nothing").copy_record(dest / "x")
-    assert archive_runs(root, root / "archive") and not list((root / "archive").rglob("archive"))
+    for _ in range(2):  # a dest inside the runs tree: its copies are not copied again
+        assert len(archive_runs(root, root / "archive")) == 2
+    assert not list((root / "archive").rglob("archive")) and not list(tmp_path.rglob("*.record-tmp"))

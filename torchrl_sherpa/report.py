@@ -69,12 +69,15 @@ def _is_ablation(label: str) -> bool:
 
 def load_summaries(root: str | os.PathLike) -> list[dict]:
     """Every ``summary.json`` under ``root``, read as a :class:`~torchrl_sherpa.training.RunSummary`
-    (unreadable or malformed ones are skipped with a warning naming the file)."""
+    (unreadable or malformed ones are skipped with a warning naming the file). A copied record
+    (``report.py --archive``) gives its original's modification time: a git checkout keeps none."""
     out = []
     for path in sorted(Path(root).rglob("summary.json")):
         try:
-            s = RunDir(path.parent).read_summary().to_dict()
-            s["_path"], s["_mtime"] = str(path.parent), path.stat().st_mtime
+            rd = RunDir(path.parent)
+            s = rd.read_summary().to_dict()
+            mtime = ((rd.record() or {}).get("mtimes") or {}).get(path.name, path.stat().st_mtime)
+            s["_path"], s["_mtime"] = str(path.parent), float(mtime)
             out.append(s)
         except (OSError, ValueError, TypeError) as err:
             log.warning("skipping %s: %s", path, err)

@@ -197,7 +197,8 @@ def milestone_table(cells: dict[tuple[str, str, str], Any]):
 def runs_in_progress(root: str | Path) -> list[list[str]]:
     """``[task, label, heuristic, seed, frames of the last checkpoint, run dir]`` of every run
     under ``root`` that has a config and checkpoints but no ``summary.json`` (stopped or still
-    running: resume it with ``resume=<run dir>``), or is the copied record of one."""
+    running: resume it with ``resume=<run dir>``), or is the copied record of one (its row names
+    the original)."""
     from torchrl_sherpa.training.labels import config_label, heuristic_id
     from torchrl_sherpa.training.rundir import RunDir
 
@@ -211,8 +212,9 @@ def runs_in_progress(root: str | Path) -> list[list[str]]:
             if frames is None:
                 continue
             cfg = RunDir(d).current_config()  # a resume's budget, when one asked for more frames
+            where = (RunDir(d).record() or {}).get("copied_from", str(d))  # a record: the run to resume
         except (ValueError, OSError):
             continue
         rows.append([cfg.env.task, config_label(cfg), heuristic_id(cfg.heuristic.variant, cfg.heuristic.get("source")),
-                     str(cfg.seed), f"{frames} of {cfg.collector.total_frames}", str(d)])
+                     str(cfg.seed), f"{frames} of {cfg.collector.total_frames}", where])
     return rows

@@ -1,6 +1,6 @@
 """Assembly: config, method registry, hooks, run directory, and the Trainer-based run.
 
-Floors, imports pointing down: ``trainer`` (build and run) → ``hooks``, ``rundir``,
+Floors, imports pointing down: ``trainer`` (build and run) → ``hooks``, ``state`` → ``rundir``,
 ``methods``, ``config``, ``labels``, ``factories`` → the components (``relay``, ``replay``,
 ``her``, ``heuristics``, ``envs``, ``evaluation``, ``video``, ``checkpoint``, ``metrics``).
 """

@@ -47,6 +47,8 @@ RECORD_PATTERNS = (
     "config.yaml", "config.resume-*.yaml", "summary.json", "summary_*frames.json", "eval_*.json", ".hydra/*.yaml",
     "*.log", "*/scalars/*.csv",
 )
+#: the patterns whose files ``max_bytes`` may leave out (the report reads none of them)
+_CAPPED = ("*.log", "*/scalars/*.csv")
 #: written by :meth:`RunDir.copy_record` into the copy: where it came from, when, the last checkpoint
 RECORD_FILE = "record.json"
 
@@ -208,17 +210,19 @@ class RunDir:
         ckpt = self.latest_checkpoint()
         if ckpt is not None:
             return int(ckpt.name.split("_")[-1])
-        record = self.path / RECORD_FILE
-        if record.is_file():
-            return json.loads(record.read_text()).get("last_checkpoint_frames")
-        return None
+        record = self.record()
+        return None if record is None else record.get("last_checkpoint_frames")
 
     def copy_record(self, dest: str | os.PathLike, max_bytes: int = 5_000_000) -> dict:
         """Copies the run's record (:data:`RECORD_PATTERNS`: configs, summaries, ``eval_*.json``,
-        logs, CSV scalars; files over ``max_bytes`` left out and named) into ``dest``, with
-        ``record.json`` saying where it came from and the last checkpoint's frames, so
-        ``report.py`` regenerates its tables from the copy after the run directory is gone.
-        Files already in ``dest`` are replaced; modification times are kept. Returns the record.
+        logs, CSV scalars) into ``dest``, with ``record.json`` saying where it came from, the
+        last checkpoint's frames and each summary's modification time, so ``report.py``
+        regenerates its tables from the copy after the run directory is gone.
+
+        Logs and CSV scalars over ``max_bytes`` are left out and named in ``record.json``; what
+        the report reads is always copied. A ``dest`` that holds an earlier record of this run is
+        replaced whole (a run taken on to a larger budget, an evaluation deleted); one that holds
+        anything else is refused. Returns the record.
 
         Examples:
             >>> import tempfile
@@ -233,27 +237,50 @@ class RunDir:
 
         if not self.config_path.is_file():
             raise FileNotFoundError(f"{self.path} is not a run directory (no config.yaml).")
-        dest = Path(dest)
+        dest, source = Path(dest), str(self.path.resolve())
         if dest.resolve() == self.path.resolve():
             raise ValueError(f"copy_record: dest {dest} is the run directory itself.")
-        files, left_out = [], []
+        if dest.exists() and any(dest.iterdir()):
+            old = dest / RECORD_FILE
+            copied_from = json.loads(old.read_text()).get("copied_from") if old.is_file() else None
+            if copied_from != source:
+                raise ValueError(f"copy_record: {dest} already holds "
+                                 + (f"the record of another run ({copied_from})" if copied_from else "files that are not a run record")
+                                 + f", not of {source}: archive to another place.")
+        tmp = dest.with_name(dest.name + ".record-tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        files, left_out, mtimes = [], [], {}
         for pattern in RECORD_PATTERNS:
             for src in sorted(self.path.glob(pattern)):
                 rel = src.relative_to(self.path).as_posix()
                 if not src.is_file() or rel == RECORD_FILE:
                     continue
-                if src.stat().st_size > max_bytes:
-                    left_out.append(f"{rel} ({src.stat().st_size} bytes > max_bytes={max_bytes})")
+                size = src.stat().st_size
+                if size > max_bytes and pattern in _CAPPED:
+                    left_out.append(f"{rel} ({size} bytes > max_bytes={max_bytes})")
                     continue
-                (dest / rel).parent.mkdir(parents=True, exist_ok=True)
-                shutil.copy2(src, dest / rel)
+                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(src, tmp / rel)
                 files.append(rel)
-        record = {"copied_from": str(self.path.resolve()),
+                if rel.startswith("summary"):
+                    mtimes[rel] = src.stat().st_mtime  # git keeps no mtimes: the report's tie-break reads these
+        record = {"copied_from": source,
                   "copied_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                  "last_checkpoint_frames": self.last_frames(), "files": files, "left_out": left_out}
-        dest.mkdir(parents=True, exist_ok=True)
-        _atomic_write(dest / RECORD_FILE, json.dumps(record, indent=2))
+                  "last_checkpoint_frames": self.last_frames(), "files": files, "left_out": left_out,
+                  "mtimes": mtimes}
+        try:
+            tmp.mkdir(parents=True, exist_ok=True)
+            _atomic_write(tmp / RECORD_FILE, json.dumps(record, indent=2))
+            shutil.rmtree(dest, ignore_errors=True)
+            os.replace(tmp, dest)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)  # no half copy left where a report would find it
         return record
+
+    def record(self) -> dict | None:
+        """``record.json`` of a copied record (:meth:`copy_record`), or ``None``."""
+        path = self.path / RECORD_FILE
+        return json.loads(path.read_text()) if path.is_file() else None
 
     def eval_path(self, frames: int, episodes: int, seed: int) -> Path:
         """Where ``eval_run`` writes its JSON for a checkpoint."""
@@ -279,6 +306,8 @@ def archive_runs(root: str | os.PathLike, dest: str | os.PathLike, max_bytes: in
         raise FileNotFoundError(f"archive_runs: {root} is not a directory.")
     if dest.resolve() == root.resolve():
         raise ValueError(f"archive_runs: dest {dest} is the runs tree itself.")
+    if dest.resolve() in root.resolve().parents:
+        raise ValueError(f"archive_runs: the runs tree {root} lies inside dest {dest}: archive to another place.")
     records = []  # a dest inside root: the copies already there are not copied again
     for cfg in sorted(root.rglob("config.yaml")):
         run = cfg.parent
