@@ -237,7 +237,8 @@ class RunDir:
 
         if not self.config_path.is_file():
             raise FileNotFoundError(f"{self.path} is not a run directory (no config.yaml).")
-        dest, source = Path(dest), str(self.path.resolve())
+        # a record of a record names the run it all came from
+        dest, source = Path(dest), (self.record() or {}).get("copied_from", str(self.path.resolve()))
         if dest.resolve() == self.path.resolve():
             raise ValueError(f"copy_record: dest {dest} is the run directory itself.")
         if dest.exists() and any(dest.iterdir()):
