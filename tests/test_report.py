@@ -361,8 +361,10 @@ def test_an_archived_run_in_progress_keeps_its_frames_and_a_new_archive_replaces
     assert sorted(p.name for p in copy.iterdir()) == ["config.resume-1.yaml", "config.yaml", "record.json",
                                                       "sherpa_sac.log", "summary_100000frames.json"]
     assert runs_in_progress(dest)[0][4] == "120000 of 150000"
+    os.utime(copy / "summary_100000frames.json", (1.0, 1.0))  # a checkout's time, not the run's
     (again,) = archive_runs(dest, tmp_path / "second")  # an archive of the archive still names the run
     assert again["copied_from"] == str(run.resolve()) and again["last_checkpoint_frames"] == 120000
+    assert again["mtimes"] == {"summary_100000frames.json": (run / "summary_100000frames.json").stat().st_mtime}
     # a place that holds another run's record, or other files, is refused; so are trees inside each other
     other = root / "PandaPush-v3" / "sherpa" / "inferior" / "seed3"
     other.mkdir()

@@ -251,6 +251,7 @@ class RunDir:
         tmp = dest.with_name(dest.name + ".record-tmp")
         shutil.rmtree(tmp, ignore_errors=True)
         files, left_out, mtimes = [], [], {}
+        kept_mtimes = (self.record() or {}).get("mtimes") or {}  # a record's own, from its original
         for pattern in RECORD_PATTERNS:
             for src in sorted(self.path.glob(pattern)):
                 rel = src.relative_to(self.path).as_posix()
@@ -264,7 +265,7 @@ class RunDir:
                 shutil.copy2(src, tmp / rel)
                 files.append(rel)
                 if rel.startswith("summary"):
-                    mtimes[rel] = src.stat().st_mtime  # git keeps no mtimes: the report's tie-break reads these
+                    mtimes[rel] = kept_mtimes.get(rel, src.stat().st_mtime)  # git keeps no mtimes: the report's tie-break reads these
         record = {"copied_from": source,
                   "copied_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                   "last_checkpoint_frames": self.last_frames(), "files": files, "left_out": left_out,
