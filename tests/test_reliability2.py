@@ -258,9 +258,9 @@ def test_wandb_with_a_key_and_an_unreachable_server_goes_offline(tmp_path):
 
 # 7. two Ctrl-C in a row ----------------------------------------------------------------------------
 
-def test_graceful_stop_asks_once_and_restores_the_handlers(caplog):
+def test_graceful_stop_asks_once_and_restores_the_handlers(caplog, capfd):
     """In-process and deterministic: the first signal asks the trainer to stop, a second only
-    logs, and the previous handlers are back after the block."""
+    says so, and the previous handlers are back after the block."""
 
     class Trainer:
         def __init__(self) -> None:
@@ -277,37 +277,70 @@ def test_graceful_stop_asks_once_and_restores_the_handlers(caplog):
         os.kill(os.getpid(), signal.SIGINT)
     assert trainer.reasons == ["received SIGINT"] and stop.signum == signal.SIGINT
     assert "SIGTERM again" in caplog.text and "SIGINT again" in caplog.text
+    assert capfd.readouterr().err.count(" again: the checkpoint is being written") == 2
     assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
+def test_the_signal_handler_never_logs_and_the_next_batch_boundary_does(caplog, capfd):
+    """A handler that logs can interrupt a log handler mid-write and re-enter its stream
+    (CI, session 24: "RuntimeError: reentrant call inside BufferedWriter"). So the handler
+    only writes to fd 2; the log gets the message from the ``post_steps`` op it registers."""
+
+    class Trainer:
+        def __init__(self) -> None:
+            self.ops: dict[str, list] = {}
+
+        def request_stop(self, reason: str) -> None:
+            self.reason = reason
+
+        def register_op(self, dest: str, op, **kwargs) -> None:
+            self.ops.setdefault(dest, []).append(op)
+
+    trainer = Trainer()
+    with caplog.at_level("WARNING"), GracefulStop(trainer) as stop:
+        stop(signal.SIGINT, None)  # as the interpreter calls it
+        stop(signal.SIGINT, None)
+        assert caplog.records == []  # nothing logged from the handler
+        assert "SIGINT: finishing the current batch" in capfd.readouterr().err
+        [flush] = trainer.ops["post_steps"]
+        flush()  # the batch boundary
+        assert [r.getMessage()[:20] for r in caplog.records] == ["SIGINT: finishing th", "SIGINT again: the ch"]
+    assert len(caplog.records) == 2  # not logged twice on exit
 
 
 def test_a_second_ctrl_c_waits_for_the_checkpoint(tmp_path):
     import threading
 
-    # the second SIGINT is sent as soon as the run has logged the first, so it lands while the
-    # batch of 100 frames is still being collected or its checkpoint written, on any machine
+    # the second SIGINT is sent as soon as the run has written its notice of the first to
+    # stderr, so it lands while the batch of 100 frames is still being collected or its
+    # checkpoint written, on any machine
     proc = launch(tmp_path, "collector.frames_per_batch=100")
-    first_seen, lines = threading.Event(), []
+    first_seen, out_lines, err_lines = threading.Event(), [], []
 
-    def read_stdout() -> None:
-        for line in proc.stdout:
+    def read(stream, lines, watch: bool) -> None:
+        for line in stream:
             lines.append(line)
-            if "SIGINT: finishing the current batch" in line:
+            if watch and "SIGINT: finishing the current batch" in line:
                 first_seen.set()
 
-    reader = threading.Thread(target=read_stdout, daemon=True)
-    reader.start()
+    readers = [threading.Thread(target=read, args=(proc.stdout, out_lines, False), daemon=True),
+               threading.Thread(target=read, args=(proc.stderr, err_lines, True), daemon=True)]
+    for reader in readers:
+        reader.start()
     wait_for_checkpoint(tmp_path, proc)
     proc.send_signal(signal.SIGINT)
-    assert first_seen.wait(timeout=120), "".join(lines)[-3000:]
+    assert first_seen.wait(timeout=120), "".join(err_lines)[-3000:]
     proc.send_signal(signal.SIGINT)
-    err = proc.stderr.read()
     proc.wait(timeout=300)
-    reader.join(timeout=60)
-    out = "".join(lines)
+    for reader in readers:
+        reader.join(timeout=60)
+    out, err = "".join(out_lines), "".join(err_lines)
     assert proc.returncode == 130, err[-3000:]
-    assert "SIGINT again" in out + err  # Hydra's log goes to stdout
+    assert "SIGINT again" in err  # at once, from the handler
+    log_file = (tmp_path / "sherpa_sac.log").read_text()
+    assert "SIGINT again" in out and "SIGINT again" in log_file  # then in Hydra's log
     assert "Continue with: python recipes/sherpa_sac.py resume=" in err
-    assert "Traceback" not in err
+    assert "Traceback" not in err and "Logging error" not in err + log_file
     last = load_checkpoint(list_checkpoints(tmp_path / "checkpoints")[-1])
     assert 100 <= last["frames"] < 600
 
