@@ -331,6 +331,7 @@ def test_imitate_preset_is_qbc_without_its_filter():
     assert changed("imitate") == {"bc.weight": 1.0, "bc.q_filter": False}
     assert changed("qbc") == {"bc.weight": 1.0}  # the filter is bc's default
     assert changed("layernorm_imitate") == {**changed("layernorm"), **changed("imitate"), "bc.decay_frames": 25000}
+    assert changed("layernorm_imitate_short") == {**changed("layernorm_imitate"), "bc.decay_frames": 10000}
 
 
 # -- end to end ------------------------------------------------------------------------------------
