@@ -2,7 +2,7 @@ hydra:
   run:
     dir: ${run_dir:${resume},'runs/${env.task}/${run_label:${method},${phase_reward},${relay.num_segments},${preset}}/${heuristic_id:${heuristic.variant},${heuristic.source}}/seed${seed}'}
   sweep:
-    dir: /work/bench_runs/s24/surpass
+    dir: /work/bench_runs/s25/surpass
     subdir: ${env.task}/${run_label:${method},${phase_reward},${relay.num_segments},${preset}}/${heuristic_id:${heuristic.variant},${heuristic.source}}/seed${seed}
   launcher:
     _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
@@ -106,13 +106,13 @@ hydra:
   env: {}
   mode: MULTIRUN
   searchpath:
-  - file:///work/bench_runs/s24/surpass/.method_labels
+  - file:///work/bench_runs/s25/surpass/.method_labels
   callbacks: {}
   output_subdir: ${hydra_subdir:${resume}}
   overrides:
     hydra:
-    - hydra.sweep.dir=/work/bench_runs/s24/surpass
-    - hydra.searchpath=[file:///work/bench_runs/s24/surpass/.method_labels]
+    - hydra.sweep.dir=/work/bench_runs/s25/surpass
+    - hydra.searchpath=[file:///work/bench_runs/s25/surpass/.method_labels]
     - hydra.mode=MULTIRUN
     task:
     - env.task=FetchReach-v4
@@ -139,21 +139,21 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/bench_runs/s24/code
+    cwd: /work/bench_runs/s25/code
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/bench_runs/s24/code/recipes/config
+    - path: /work/bench_runs/s25/code/recipes/config
       schema: file
       provider: main
-    - path: /work/bench_runs/s24/surpass/.method_labels
+    - path: /work/bench_runs/s25/surpass/.method_labels
       schema: file
       provider: hydra.searchpath in command-line
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/bench_runs/s24/surpass/FetchReach-v4/sac_her/inferior/seed0
+    output_dir: /work/bench_runs/s25/surpass/FetchReach-v4/sac_her/inferior/seed0
     choices:
       method_label: sac_her
       method: sac_her

@@ -1,0 +1,7 @@
+- env.task=FetchReach-v4
+- +method_label=sherpa
+- seed=0
+- resume=auto
+- collector.total_frames=3000
+- eval.every_frames=250
+- progress_bar=False
