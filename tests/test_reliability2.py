@@ -31,7 +31,7 @@ from torchrl_sherpa.training import (
     train,
     validate_config,
 )
-from torchrl_sherpa.training.hooks import GracefulStop
+from torchrl_sherpa.training.signals import GracefulStop
 from torchrl_sherpa.training.resume import ResumeRefused
 from torchrl_sherpa.training.rundir import RunDirLocked
 

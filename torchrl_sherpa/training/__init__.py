@@ -1,6 +1,6 @@
 """Assembly: config, method registry, hooks, run directory, and the Trainer-based run.
 
-Floors, imports pointing down: ``trainer`` (build and run) → ``hooks``, ``state`` → ``rundir``,
+Floors, imports pointing down: ``trainer`` (build and run) → ``hooks``, ``signals``, ``state`` → ``rundir``,
 ``methods``, ``config``, ``labels``, ``factories`` → the components (``relay``, ``replay``,
 ``her``, ``heuristics``, ``envs``, ``evaluation``, ``video``, ``checkpoint``, ``metrics``).
 """

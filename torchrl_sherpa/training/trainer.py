@@ -40,13 +40,13 @@ from torchrl_sherpa.training.hooks import (
     CheckpointHook,
     EvalHook,
     GuardedOptimizationStepper,
-    GracefulStop,
     HeuristicCheck,
     NonFiniteLossError,
     ScheduleStep,
 )
 from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.observers import TrainMetrics, VideoHook
+from torchrl_sherpa.training.signals import GracefulStop
 from torchrl_sherpa.training.methods import BuildContext, build_method, get_method
 from torchrl_sherpa.training.resume import extends_finished_run, resume_config, resume_point, resume_target
 from torchrl_sherpa.training.rundir import RunDir, RunSummary
