@@ -1,0 +1,7 @@
+- env.task=PandaPush-v3
+- +method_label=sherpa@layernorm_imitate_short
+- seed=0
+- resume=auto
+- collector.total_frames=50000
+- compile.fused=True
+- progress_bar=False
