@@ -1,0 +1,7 @@
+- env.task=FetchReach-v4
+- +method_label=sherpa
+- seed=2
+- heuristic.variant=superior
+- resume=auto
+- collector.total_frames=10000
+- progress_bar=False
