@@ -1,7 +1,0 @@
-- env.task=FetchReach-v4
-- +method_label=sac_her
-- seed=0
-- heuristic.variant=inferior
-- resume=auto
-- collector.total_frames=10000
-- progress_bar=False
