@@ -334,6 +334,18 @@ def test_imitate_preset_is_qbc_without_its_filter():
     assert changed("layernorm_imitate_short") == {**changed("layernorm_imitate"), "bc.decay_frames": 10000}
 
 
+def test_the_cheaper_update_presets_change_one_field_each():
+    """``half_batch`` is ``cheap`` without bf16; ``half_utd`` halves the updates per env step."""
+    from torchrl_sherpa.training.rundir import config_changes
+
+    paper = make_config([])
+    def changed(name):
+        return {k: new for k, (_, new) in config_changes(paper, make_config([f"+preset={name}"])).items() if k != "preset"}
+    assert changed("half_batch") == {"replay_buffer.batch_size": 256}
+    assert changed("cheap") == {**changed("half_batch"), "optim.autocast": "bf16"}
+    assert changed("half_utd") == {"optim.utd_ratio": 0.5}
+
+
 # -- end to end ------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("overrides", [

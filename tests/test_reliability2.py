@@ -96,7 +96,9 @@ def test_a_safe_change_is_applied_and_recorded(stopped_run):
     summary = train(cfg, stopped_run, overrides=[f"resume={stopped_run}", "collector.total_frames=400"])
     assert summary["total_frames"] == 400
     assert OmegaConf.load(stopped_run / "config.resume-1.yaml").collector.total_frames == 400
-    assert summary["wall_time_s"] > load_checkpoint(list_checkpoints(stopped_run / "checkpoints")[0])["wall_time_s"]
+    first_leg = load_checkpoint(list_checkpoints(stopped_run / "checkpoints")[0])
+    assert summary["wall_time_s"] > first_leg["wall_time_s"]
+    assert summary["cpu_time_s"] > first_leg["cpu_time_s"] > 0  # both clocks add the legs
 
 
 def test_a_finished_run_goes_on_when_a_resume_asks_for_more_frames(tmp_path):

@@ -221,6 +221,14 @@ def test_final_table_pairs_each_actor_with_its_heuristic_and_counts_seeds_signif
     header, rows = lever_table(collect(load_summaries(tmp_path)), variant="inferior")
     by = {r[1]: dict(zip(header, r)) for r in rows}
     assert by["sherpa"]["McNemar p"] == "1e-06, 0.2, 0.01" and by["sherpa@fast"]["McNemar p"] == "0.0003, 0.5"
+    assert by["sherpa@fast"]["CPU min"] == "–"  # summaries written before cpu_time_s existed
+    for seed, cpu in enumerate([600.0, 720.0]):  # the training process's CPU seconds, in minutes
+        s = {**_summary("FetchReach-v4", "sherpa@fast", seed, [0.0, 0.5, 0.9], variant="inferior"),
+             "total_frames": 100, "cpu_time_s": cpu, "wall_time_s": 2 * cpu}
+        (tmp_path / "FetchReach-v4/sherpa@fast/inferior" / f"seed{seed}" / "summary.json").write_text(json.dumps(s))
+    header, rows = lever_table(collect(load_summaries(tmp_path)), variant="inferior")
+    row = {r[1]: dict(zip(header, r)) for r in rows}["sherpa@fast"]
+    assert (row["CPU min"], row["wall min"]) == (f"11 ± {np.std([10, 12], ddof=1):.0f}", f"22 ± {np.std([20, 24], ddof=1):.0f}")
 
 
 def test_panda_pairs_written_before_their_episodes_were_checked_read_unpaired(tmp_path):

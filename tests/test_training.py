@@ -185,6 +185,7 @@ def test_tiny_run_writes_summary_logs_and_checkpoint(tmp_path):
     for key in ("task", "method", "seed", "total_frames", "eval_curve", "max_success", "auc", "wall_time_s"):
         assert key in summary
     assert summary["total_frames"] == 200
+    assert 0 < summary["cpu_time_s"]  # the training process's CPU seconds, beside the wall seconds
     assert summary["stopped_at_success"] is None  # eval.stop_at_success=null: every frame is run
     assert summary["updates"] > 0  # at least one real SAC update happened
     assert summary["updates"] == 200 - 100 + 10  # one per frame from the batch where 100 are stored

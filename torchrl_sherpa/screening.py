@@ -4,8 +4,9 @@ Per task and label, over seeds: the final actor's success on the run's own 500-e
 evaluation (``recipes/eval_run.py ... heuristic=true``, the ``eval_*.json`` in the run directory
 with the most episodes at the run's last frame), the heuristic on the same episodes with each
 seed's exact McNemar p-value (:func:`paired_p`: "unpaired" where the episodes may differ), the in-run Max and AUC, the env steps to the first in-run
-evaluation at or above 90%, the wall minutes and the mean load average (how many processes
-shared the cores; the host's CPU count beside it).
+evaluation at or above 90%, the wall minutes, the CPU minutes of the training process ("–" for
+runs written before ``summary.json`` held ``cpu_time_s``) and the mean load average (how many
+processes shared the cores; the host's CPU count beside it).
 
 Examples:
     >>> first_reach({"frames": [0, 2500, 5000], "success": [0.1, 0.95, 0.9]}, 0.9)
@@ -108,13 +109,14 @@ def _row(label: str, runs: list[dict]) -> list[str]:
         (_p(pvals[0], 3) if len(pvals) == 1 else ", ".join(_p(v) for v in pvals) or "–"),
         "/".join(map(str, episodes)) or "–",
         _mean([r.get("max_success") for r in runs], 1), _mean([r.get("auc") for r in runs], 1), reach_s,
-        _mean([r.get("wall_time_s") for r in runs], 0, 1 / 60), _mean(loads, 1) + (f" / {cpus[0]}" if cpus else ""),
+        _mean([r.get("wall_time_s") for r in runs], 0, 1 / 60), _mean([r.get("cpu_time_s") for r in runs], 0, 1 / 60),
+        _mean(loads, 1) + (f" / {cpus[0]}" if cpus else ""),
         _mean([r.get("total_frames") for r in runs], 0),
     ]
 
 
 HEADER = ["label", "seeds", "final actor %", "heuristic % (same episodes)", "McNemar p", "episodes",
-          "in-run Max %", "AUC %", "frames to 90% in-run", "wall min", "load / CPUs", "frames"]
+          "in-run Max %", "AUC %", "frames to 90% in-run", "wall min", "CPU min", "load / CPUs", "frames"]
 
 
 def lever_table(cells: dict[tuple[str, str, str], Any], variant: str = "superior"):
