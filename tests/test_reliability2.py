@@ -101,6 +101,18 @@ def test_a_safe_change_is_applied_and_recorded(stopped_run):
     assert summary["cpu_time_s"] > first_leg["cpu_time_s"] > 0  # both clocks add the legs
 
 
+def test_a_resume_from_a_checkpoint_without_a_cpu_count_leaves_it_unknown(stopped_run):
+    # a checkpoint written before cpu_time_s existed: the summary says None, not a part-sum
+    import torch
+
+    state_file = list_checkpoints(stopped_run / "checkpoints")[-1] / "state.pt"
+    state = torch.load(state_file, map_location="cpu", weights_only=False)
+    del state["cpu_time_s"]
+    torch.save(state, state_file)
+    summary = train(make_config([*SHORT, f"resume={stopped_run}"]), stopped_run, overrides=[f"resume={stopped_run}"])
+    assert summary["total_frames"] == 300 and summary["cpu_time_s"] is None
+
+
 def test_a_finished_run_goes_on_when_a_resume_asks_for_more_frames(tmp_path):
     """``resume=<run> collector.total_frames=<more>`` extends a finished run from its last
     checkpoint (the old summary kept beside); the same budget, or none given, returns it."""

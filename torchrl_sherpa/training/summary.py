@@ -52,9 +52,10 @@ class RunSummary:
     skipped_updates: int = 0
     buffer_sizes: dict | None = None
     wall_time_s: float = 0.0
-    #: CPU seconds of the training process (all its threads), summed over a resumed run's legs:
-    #: unlike ``wall_time_s`` it does not grow when other processes take turns on the cores
-    #: (it still grows when they slow this one's memory and SMT siblings); ``None`` in older runs
+    #: CPU seconds of the training process (all its threads; not a multi-process collector's
+    #: workers), summed over a resumed run's legs: unlike ``wall_time_s`` it does not grow when
+    #: other processes take turns on the cores (it still grows when they slow this one's memory
+    #: and SMT siblings); ``None`` in older runs and in runs resumed from a checkpoint without it
     cpu_time_s: float | None = None
     eval_time_s: float = 0.0
     checkpoint_time_s: float = 0.0

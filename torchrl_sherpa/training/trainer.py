@@ -332,13 +332,14 @@ def _fresh_start(cfg: DictConfig, rundir: RunDir) -> None:
 
 def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) -> RunSummary:
     t0, before = time.perf_counter(), float(head.get("wall_time_s", 0.0))
-    c0, cpu_before = time.process_time(), float(head.get("cpu_time_s", 0.0))  # this process's CPU, all threads
+    # this process's CPU, all threads (not collector workers); None if a leg's checkpoint predates it
+    c0, cpu_before = time.process_time(), head.get("cpu_time_s", None if head.get("frames") else 0.0)
+    cpu = lambda: None if cpu_before is None else float(cpu_before) + time.process_time() - c0  # noqa: E731
     run = build_run(cfg, rundir.path, start_frames=int(head.get("frames", 0)), wandb_id=head.get("wandb_id"))
     if ckpt_path is not None:
         restore_run(run, ckpt_path)
     run.state.meta.update(norm_frames=run.extras["norm_frames"], wandb_id=_wandb_id(run.logger),
-                          wall_time_s=lambda: before + time.perf_counter() - t0,
-                          cpu_time_s=lambda: cpu_before + time.process_time() - c0)
+                          wall_time_s=lambda: before + time.perf_counter() - t0, cpu_time_s=cpu)
     ckpt = CheckpointHook(run, cfg.checkpoint.every_frames, cfg.checkpoint.keep)
     run.trainer.register_op("post_steps_log", ckpt)  # after the EvalHook (see CheckpointHook)
     heuristic_success = None
@@ -370,7 +371,7 @@ def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) ->
         heuristic_success=None if heuristic_success is None else 100.0 * heuristic_success,
         norm_frames=run.extras["norm_frames"], resumed_from=None if ckpt_path is None else str(ckpt_path),
         updates=run.stepper.updates, skipped_updates=run.stepper.skipped, buffer_sizes=run.replay.sizes(),
-        wall_time_s=before + time.perf_counter() - t0, cpu_time_s=cpu_before + time.process_time() - c0,
+        wall_time_s=before + time.perf_counter() - t0, cpu_time_s=cpu(),
         eval_time_s=run.eval_hook.seconds,
         checkpoint_time_s=ckpt.seconds, load_avg=_mean(run.eval_hook.loads), host_cpus=os.cpu_count() or 0,
     )
