@@ -344,6 +344,7 @@ def test_the_cheaper_update_presets_change_one_field_each():
     assert changed("half_batch") == {"replay_buffer.batch_size": 256}
     assert changed("cheap") == {**changed("half_batch"), "optim.autocast": "bf16"}
     assert changed("half_utd") == {"optim.utd_ratio": 0.5}
+    assert changed("layernorm_half_utd") == {**changed("layernorm"), **changed("half_utd")}
 
 
 # -- end to end ------------------------------------------------------------------------------------
