@@ -1,0 +1,6 @@
+- env.task=PandaPush-v3
+- +method_label=sherpa@layernorm_half_utd
+- seed=0
+- resume=auto
+- collector.total_frames=50000
+- progress_bar=False
