@@ -132,6 +132,29 @@ def test_synthetic_report_has_every_figure(synthetic, tmp_path):
         write_report(tmp_path / "empty", tmp_path / "r2")
 
 
+def test_fig5_for_every_label_that_ran_both_heuristic_variants(synthetic, tmp_path):
+    for s in (_summary("FetchPush-v4", "sherpa@fast", 0, [0.0, 0.8, 0.9]),
+              _summary("FetchPush-v4", "sherpa@fast", 0, [0.0, 0.4, 0.6], variant="inferior", heuristic=40.0),
+              _summary("PandaStack-v3", "herpa", 0, [0.0, 0.2, 0.2], variant="inferior", heuristic=30.0)):
+        _write(synthetic, s)
+    result = write_report(synthetic, tmp_path / "report")
+    fig5 = sorted(p.name for p in result["figures"] if p.name.startswith("heuristics_"))
+    assert fig5 == ["heuristics_FetchPush-v4.png", "heuristics_FetchPush-v4_sherpa@fast.png",
+                    "heuristics_PandaStack-v3_herpa.png"]
+    tables = result["tables"]
+    # sherpa's table as before; each heuristic column is the mean over that variant's runs on the task
+    assert tables["heuristic_variants"][1] == [["FetchPush-v4", "10.0", "7.50", "75.0 ± 35.4", "56.25 ± 26.52",
+                                                "40.0 ± 0.0", "80.0 ± 0.0"]]
+    header, rows = tables["heuristic_variants:sherpa@fast"]
+    assert header == ["task", "sherpa@fast inferior Max", "sherpa@fast inferior AUC", "sherpa@fast superior Max",
+                      "sherpa@fast superior AUC", "heuristic inferior", "heuristic superior"]
+    assert rows == [["FetchPush-v4", "60.0", "35.00", "90.0", "62.50", "40.0 ± 0.0", "80.0 ± 0.0"]]
+    assert tables["heuristic_variants:herpa"][1] == [["PandaStack-v3", "20.0", "15.00", "80.0", "40.00",
+                                                     "30.0", "80.0 ± 0.0"]]
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "## Heuristic quality (Fig. 5): `sherpa@fast`" in md and "heuristics_FetchPush-v4_sherpa@fast.png" in md
+
+
 def _png_size(path: Path) -> tuple[int, int]:
     head = path.read_bytes()[:24]
     assert head[:8] == b"\x89PNG\r\n\x1a\n"

@@ -7,7 +7,9 @@
   present), short- and long-horizon tasks apart.
 * **Fig. 3** style learning curves per task (mean ± std over seeds, one line per method, the
   heuristic as a horizontal line), **Fig. 4** (segment counts: ``sherpa-seg<n>`` and ``sherpa``)
-  and **Fig. 5** (superior vs inferior heuristic) where those runs exist.
+  and **Fig. 5** (superior vs inferior heuristic: one table and figure per label that ran both,
+  ``heuristics_<task>.png`` for ``sherpa``, ``heuristics_<task>_<label>.png`` for the others)
+  where those runs exist.
 
 Tables I and II and the figures are read from ``summary.json`` files: ``task``, ``label``,
 ``variant``, ``seed``, ``eval_curve``, ``max_success``, ``auc``, ``heuristic_success``. The
@@ -329,6 +331,18 @@ def plot_heuristics(cells, task: str, path: Path, label: str = "sherpa") -> Path
     return _save(fig, path)
 
 
+def _variant_key(label: str) -> str:
+    """The table name of ``label``'s Fig. 5 table: ``heuristic_variants`` for ``sherpa``, else suffixed."""
+    return "heuristic_variants" if label == "sherpa" else f"heuristic_variants:{label}"
+
+
+def _variant_labels(cells) -> list[str]:
+    """The labels that ran two or more heuristic variants on one task (Fig. 5), ``sherpa`` first."""
+    labels = {lab for (t, lab, _) in cells if lab != "heuristic"
+              and len({v for (tt, ll, v) in cells if tt == t and ll == lab}) > 1}
+    return sorted(labels, key=lambda lab: (lab != "sherpa", lab))
+
+
 def _variant_table(cells, label: str = "sherpa"):
     tasks = [t for t in _tasks(cells) if len({v for (tt, lab, v) in cells if tt == t and lab == label}) > 1]
     if not tasks:
@@ -417,7 +431,8 @@ def write_report(
                          f"the runs there used {', '.join(variants)}.")
     tables = {"table_i": table_i(cells, variant)}
     for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
-                    ("heuristic_variants", _variant_table(cells)), ("levers", lever_table(cells, variant)),
+                    *((_variant_key(lab), _variant_table(cells, lab)) for lab in _variant_labels(cells)),
+                    ("levers", lever_table(cells, variant)),
                     ("final", final_table(cells)), ("milestones", milestone_table(cells))):
         if t is not None:
             tables[name] = t
@@ -426,8 +441,9 @@ def write_report(
         safe = task.replace("/", "_")
         seg = [plot_segments(cells, task, variant, out / f"segments_{safe}{'' if b == 'sherpa' else '_' + b}.png", b)
                for b in _segment_bases(cells, variant)]
-        for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"), *seg,
-                    plot_heuristics(cells, task, out / f"heuristics_{safe}.png")):
+        fig5 = [plot_heuristics(cells, task, out / f"heuristics_{safe}{'' if lab == 'sherpa' else '_' + lab}.png", lab)
+                for lab in _variant_labels(cells)]
+        for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"), *seg, *fig5):
             if fig is not None:
                 figures.append(fig)
     titles = {
@@ -436,6 +452,7 @@ def write_report(
         "table_ii": f"Table II: ablation of segments and phase rewards ({variant} heuristic)",
         "segments": f"Number of segments (Fig. 4; {variant} heuristic)",
         "heuristic_variants": "Heuristic quality (Fig. 5)",
+        **{_variant_key(lab): f"Heuristic quality (Fig. 5): `{lab}`" for lab in _variant_labels(cells) if lab != "sherpa"},
         "levers": f"Presets beyond the paper (`<label>@<preset>`) beside their base ({variant} heuristic; "
                   "final actor and heuristic on the same eval_run episodes)",
         "final": "Final actor vs its heuristic on the same episodes (every run with an `eval_run ... heuristic=true`; "
