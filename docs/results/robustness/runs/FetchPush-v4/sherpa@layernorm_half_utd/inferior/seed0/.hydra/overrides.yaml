@@ -1,0 +1,7 @@
+- env.task=FetchPush-v4
+- +method_label=sherpa@layernorm_half_utd
+- seed=0
+- heuristic.variant=inferior
+- resume=auto
+- collector.total_frames=40000
+- progress_bar=False

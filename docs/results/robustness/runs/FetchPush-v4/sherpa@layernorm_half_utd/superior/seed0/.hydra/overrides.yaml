@@ -1,0 +1,6 @@
+- env.task=FetchPush-v4
+- +method_label=sherpa@layernorm_half_utd
+- seed=0
+- resume=auto
+- collector.total_frames=40000
+- progress_bar=False
