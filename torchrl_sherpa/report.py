@@ -317,9 +317,19 @@ def plot_segments(cells, task: str, variant: str, path: Path, base: str = "sherp
     return _save(fig, path)
 
 
+def _variants(cells, task: str, label: str) -> list[str]:
+    """The heuristic variants ``label`` ran on ``task``, sorted."""
+    return sorted(v for (t, lab, v) in cells if t == task and lab == label)
+
+
+def _suffix(label: str) -> str:
+    """``""`` for ``sherpa``, ``"_<label>"`` otherwise: how a figure's file name names its label."""
+    return "" if label == "sherpa" else f"_{label}"
+
+
 def plot_heuristics(cells, task: str, path: Path, label: str = "sherpa") -> Path | None:
     """Fig. 5: ``label`` trained with each heuristic variant, and each heuristic's success."""
-    variants = sorted(v for (t, lab, v) in cells if t == task and lab == label)
+    variants = _variants(cells, task, label)
     if len(variants) < 2:
         return None
     fig, ax = _figure(f"{task}: heuristic quality")
@@ -338,13 +348,12 @@ def _variant_key(label: str) -> str:
 
 def _variant_labels(cells) -> list[str]:
     """The labels that ran two or more heuristic variants on one task (Fig. 5), ``sherpa`` first."""
-    labels = {lab for (t, lab, _) in cells if lab != "heuristic"
-              and len({v for (tt, ll, v) in cells if tt == t and ll == lab}) > 1}
+    labels = {lab for (t, lab, _) in cells if lab != "heuristic" and len(_variants(cells, t, lab)) > 1}
     return sorted(labels, key=lambda lab: (lab != "sherpa", lab))
 
 
 def _variant_table(cells, label: str = "sherpa"):
-    tasks = [t for t in _tasks(cells) if len({v for (tt, lab, v) in cells if tt == t and lab == label}) > 1]
+    tasks = [t for t in _tasks(cells) if len(_variants(cells, t, label)) > 1]
     if not tasks:
         return None
     variants = sorted({v for (t, lab, v) in cells if lab == label and t in tasks})
@@ -430,8 +439,9 @@ def write_report(
         raise ValueError(f"variant={variant!r}: no run under {root} used that heuristic variant; "
                          f"the runs there used {', '.join(variants)}.")
     tables = {"table_i": table_i(cells, variant)}
+    fig5_labels = _variant_labels(cells)
     for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
-                    *((_variant_key(lab), _variant_table(cells, lab)) for lab in _variant_labels(cells)),
+                    *((_variant_key(lab), _variant_table(cells, lab)) for lab in fig5_labels),
                     ("levers", lever_table(cells, variant)),
                     ("final", final_table(cells)), ("milestones", milestone_table(cells))):
         if t is not None:
@@ -439,10 +449,9 @@ def write_report(
     figures: list[Path] = []
     for task in _tasks(cells):
         safe = task.replace("/", "_")
-        seg = [plot_segments(cells, task, variant, out / f"segments_{safe}{'' if b == 'sherpa' else '_' + b}.png", b)
+        seg = [plot_segments(cells, task, variant, out / f"segments_{safe}{_suffix(b)}.png", b)
                for b in _segment_bases(cells, variant)]
-        fig5 = [plot_heuristics(cells, task, out / f"heuristics_{safe}{'' if lab == 'sherpa' else '_' + lab}.png", lab)
-                for lab in _variant_labels(cells)]
+        fig5 = [plot_heuristics(cells, task, out / f"heuristics_{safe}{_suffix(lab)}.png", lab) for lab in fig5_labels]
         for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"), *seg, *fig5):
             if fig is not None:
                 figures.append(fig)
@@ -452,7 +461,7 @@ def write_report(
         "table_ii": f"Table II: ablation of segments and phase rewards ({variant} heuristic)",
         "segments": f"Number of segments (Fig. 4; {variant} heuristic)",
         "heuristic_variants": "Heuristic quality (Fig. 5)",
-        **{_variant_key(lab): f"Heuristic quality (Fig. 5): `{lab}`" for lab in _variant_labels(cells) if lab != "sherpa"},
+        **{_variant_key(lab): f"Heuristic quality (Fig. 5): `{lab}`" for lab in fig5_labels if lab != "sherpa"},
         "levers": f"Presets beyond the paper (`<label>@<preset>`) beside their base ({variant} heuristic; "
                   "final actor and heuristic on the same eval_run episodes)",
         "final": "Final actor vs its heuristic on the same episodes (every run with an `eval_run ... heuristic=true`; "
