@@ -106,6 +106,27 @@ def test_components_do_not_import_the_assembly():
             assert not up, (mod, up)
 
 
+#: public classes that are records of one run or loop, filled by the code that owns them, shown by
+#: that code's own examples (the config sections are shown by ``training/config.py``'s)
+_NO_EXAMPLE = {"Round", "TrainerReplay", "HeuristicCheck", "BuildContext", "MethodParts", "SherpaRun"}
+
+
+def test_every_public_class_shows_an_example():
+    """Each public class of the package has an ``Examples:`` docstring (doctested above), but for
+    exceptions (named ``*Error``, ``RunDirLocked``, ``ResumeRefused``, ``TrainingInterrupted``),
+    config sections (``*Config``) and the records named in ``_NO_EXAMPLE``."""
+    missing = []
+    for path in sorted(PKG.rglob("*.py")):
+        for node in ast.parse(path.read_text()).body:
+            if not isinstance(node, ast.ClassDef) or node.name.startswith("_") or node.name in _NO_EXAMPLE:
+                continue
+            if node.name.endswith(("Error", "Config", "Locked", "Refused", "Interrupted")):
+                continue
+            if ">>>" not in (ast.get_docstring(node) or ""):
+                missing.append(f"{path.relative_to(PKG)}:{node.name}")
+    assert missing == [], missing
+
+
 def test_no_module_in_training_is_over_400_lines():
     sizes = {p.name: len(p.read_text().splitlines()) for p in (PKG / "training").glob("*.py")}
     assert max(sizes.values()) <= 400, sizes

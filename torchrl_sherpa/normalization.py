@@ -65,7 +65,13 @@ class RunningNorm(nn.Module):
 
 
 class NormalizedQNet(nn.Module):
-    """Q(s, a) = MLP(norm(s) ⊕ a)."""
+    """Q(s, a) = MLP(norm(s) ⊕ a).
+
+    Examples:
+        >>> q = NormalizedQNet(RunningNorm(3), nn.Linear(3 + 2, 1))
+        >>> q(torch.zeros(4, 3), torch.zeros(4, 2)).shape
+        torch.Size([4, 1])
+    """
 
     def __init__(self, norm: nn.Module, mlp: nn.Module) -> None:
         super().__init__()

@@ -93,7 +93,13 @@ def _preferred(a: dict, b: dict) -> dict:
 
 @dataclass
 class Cell:
-    """The seeds of one (task, label, variant)."""
+    """The seeds of one (task, label, variant).
+
+    Examples:
+        >>> c = Cell("FetchPush-v4", "sherpa", "inferior", [{"seed": 0, "final": 56.0}, {"seed": 1, "final": 67.2}])
+        >>> c.seeds, [round(x, 1) for x in c.stat("final")]
+        ([0, 1], [61.6, 7.9])
+    """
 
     task: str
     label: str

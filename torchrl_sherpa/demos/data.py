@@ -38,7 +38,13 @@ class DemoError(ValueError):
 @dataclass
 class Demos:
     """Collected demonstrations: the successful episodes' rows (``data``, ``[rows]``), the
-    other episodes' rows (``suboptimal``) and the manifest written beside them."""
+    other episodes' rows (``suboptimal``) and the manifest written beside them.
+
+    Examples:
+        >>> demos = Demos(TensorDict({"action": torch.zeros(6, 4)}, [6]), None, {"episodes": 2})
+        >>> demos.episodes, demos.data.batch_size
+        (2, torch.Size([6]))
+    """
 
     data: TensorDictBase
     suboptimal: TensorDictBase | None

@@ -51,6 +51,11 @@ class TaskSpec:
         suite: ``"fetch"`` or ``"panda"`` (which package provides it).
         max_episode_steps: episode length ``l`` used for truncation and for the relay.
         long_horizon: whether the paper counts it among the long-horizon tasks.
+
+    Examples:
+        >>> spec = TASKS["PandaStack-v3"]
+        >>> spec.suite, spec.max_episode_steps, spec.long_horizon
+        ('panda', 100, True)
     """
 
     name: str

@@ -54,7 +54,12 @@ _LH = {
 
 @dataclass(frozen=True)
 class Card:
-    """One task's facts for a heuristic's author."""
+    """One task's facts for a heuristic's author.
+
+    Examples:
+        >>> CARDS["FetchPush-v4"].milestones
+        ('above_prepush_point', 'aligned_behind_block', 'block_at_goal')
+    """
 
     summary: str
     observation: dict

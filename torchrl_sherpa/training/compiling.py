@@ -49,7 +49,13 @@ COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotu
 @dataclass
 class CompileConfig:
     """Speed options for the update (the fused loss on where it applies, the others off by default; none
-    changes what is computed)."""
+    changes what is computed).
+
+    Examples:
+        >>> c = CompileConfig()
+        >>> c.fused, c.update, c.cudagraphs, c.check_every  # the defaults: fused loss where it applies
+        ('auto', False, False, 1)
+    """
 
     #: auto | true | false: SAC's loss on plain tensors (FusedSACLoss: the critics as one batched matmul a
     #: layer, no TensorDict plumbing; the same losses). auto: wherever it has a form (SAC's twin critics)
