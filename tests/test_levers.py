@@ -345,6 +345,7 @@ def test_the_cheaper_update_presets_change_one_field_each():
     assert changed("cheap") == {**changed("half_batch"), "optim.autocast": "bf16"}
     assert changed("half_utd") == {"optim.utd_ratio": 0.5}
     assert changed("layernorm_half_utd") == {**changed("layernorm"), **changed("half_utd")}
+    assert changed("running_norm") == {"network.obs_norm_running": True}
 
 
 # -- end to end ------------------------------------------------------------------------------------
@@ -367,3 +368,52 @@ def test_levers_run_end_to_end(tmp_path, overrides):
 def test_first_reach():
     assert first_reach({"frames": [0, 10, 20], "success": [0.0, 0.9, 1.0]}, 0.9) == 10
 
+
+
+# -- a running input normaliser (network.obs_norm_running) ------------------------------------------
+
+def _norm_stats(params, prefix):
+    return {k: v.clone() for k, v in params.items(include_nested=True, leaves_only=True)
+            if k[-1] in ("mean", "var", "count") and k[0] == prefix}
+
+
+@pytest.mark.parametrize("method", ["sherpa", "td3_her"])
+def test_running_norm_merges_every_collected_row_into_the_actor_and_the_losss_critics(tmp_path, method):
+    from torchrl_sherpa.normalization import RunningNorm
+    from torchrl_sherpa.training import build_run, make_config
+
+    run = build_run(make_config([*TINY, f"method={method}", "+preset=running_norm", "logger.backend=none"]), tmp_path)
+    norm = next(m for m in run.actor.modules() if isinstance(m, RunningNorm))
+    base = run.extras["parts"].base_loss
+    fitted = norm.mean.clone()
+    assert int(norm.count) == run.extras["norm_frames"] > 0
+    run.trainer.train()
+    assert int(norm.count) == run.extras["norm_frames"] + 200  # every collected row, merged once
+    assert not torch.allclose(norm.mean, fitted)
+    # each stacked critic, the detached view SAC / TD3 cache of them, and the target critics (whose
+    # buffers TorchRL's target updaters never copy; sherpa's hard update is not due within 100 updates)
+    for name in ("qvalue_network_params", "_cached_detached_qvalue_params", "_cached_detach_qvalue_network_params",
+                 "target_qvalue_network_params"):
+        critic = getattr(base, name, None)
+        if critic is not None:
+            mean = critic.get(("module", "norm", "mean"))
+            assert torch.equal(mean, norm.mean.expand_as(mean)), name
+    if method == "td3_her":  # TD3's target actor too
+        target = base.target_actor_network_params.get(("module", "0", "module", "0", "mean"))
+        assert torch.equal(target, norm.mean), "target_actor_network_params"
+
+
+def test_frozen_norm_is_the_default_and_running_norm_refuses_what_it_cannot_update(tmp_path):
+    from torchrl_sherpa.normalization import RunningNorm
+    from torchrl_sherpa.training import build_run, make_config
+    from torchrl_sherpa.training.config import validate_config
+
+    run = build_run(make_config([*TINY, "logger.backend=none"]), tmp_path)
+    norm = next(m for m in run.actor.modules() if isinstance(m, RunningNorm))
+    run.trainer.train()
+    assert int(norm.count) == run.extras["norm_frames"]  # fitted before training, frozen after
+    for extra, says in ((["network.obs_norm=false"], "needs network.obs_norm=true"),
+                        (["collector.asynchronous=true"], "collector.asynchronous=true"),
+                        (["method=bc"], "fits its own normalisers")):
+        with pytest.raises(ValueError, match=f"network.obs_norm_running=true .*{says}"):
+            validate_config(make_config([*TINY, "network.obs_norm_running=true", *extra]))

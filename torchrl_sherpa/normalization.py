@@ -1,8 +1,11 @@
 """Running observation normalisation inside the networks (as DDPG+HER and SB3's HER do).
 
-Stored transitions stay raw; the networks normalise their input with running statistics that a
-trainer hook updates from every collected batch. The statistics are buffers of the networks, so
-they travel with ``state_dict`` (checkpoints) and with the target networks' copies.
+Stored transitions stay raw; the networks normalise their input with statistics that
+:func:`fit_obs_norm` fits on ``network.obs_norm_episodes`` episodes before training and that stay
+frozen after (a choice the paper leaves open: README, "Choices the paper leaves open"). The
+statistics are buffers of the networks, so they travel with ``state_dict`` (checkpoints) and with
+the target networks' copies. ``network.obs_norm_running=true`` (a departure, issue 20) keeps
+updating them from every collected batch instead (:class:`RunningNormUpdate`), as DDPG+HER does.
 """
 
 from __future__ import annotations
@@ -10,13 +13,14 @@ from __future__ import annotations
 import math
 
 import torch
+from tensordict import TensorDictBase
 from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import RandomPolicy
 
 from torchrl_sherpa.relay import StepwiseInjectionPolicy
 
-__all__ = ["RunningNorm", "NormalizedQNet", "fit_obs_norm"]
+__all__ = ["RunningNorm", "NormalizedQNet", "RunningNormUpdate", "fit_obs_norm"]
 
 
 class RunningNorm(nn.Module):
@@ -82,6 +86,64 @@ class NormalizedQNet(nn.Module):
         return self.mlp(torch.cat([self.norm(obs), action], -1))
 
 
+def _norm_paths(module: nn.Module) -> list[tuple[str, ...]]:
+    return [tuple(name.split(".")) for name, m in module.named_modules() if isinstance(m, RunningNorm)]
+
+
+class RunningNormUpdate:
+    """``batch_process`` hook: merges each collected batch's ``key`` rows into the input
+    normalisers of a loss's networks, so the statistics keep following the data (DDPG+HER's
+    running normaliser) instead of staying as :func:`fit_obs_norm` left them.
+
+    The actor's first :class:`RunningNorm` holds the statistics (the loss's ``actor_network_params``
+    share its buffers, so checkpoints carry them); after each merge they are copied into every
+    other normaliser of the actor and into each of the loss's own parameter copies
+    (``<name>_params``, such as SAC's stacked critics, and their ``target_<name>_params``). The
+    target copies take them at once, as DDPG+HER's target networks share its normaliser: TorchRL's
+    target updaters copy parameters only, never buffers, so they would keep the fitted statistics.
+
+    Args:
+        actor: the learned policy (with at least one :class:`RunningNorm`).
+        loss: the TorchRL loss module that trains it.
+        key: the input the normalisers see.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> norm = RunningNorm(2)
+        >>> hook = RunningNormUpdate(nn.Sequential(norm), nn.Module())
+        >>> hook(TensorDict({"observation_goal": torch.tensor([[0.0, 4.0], [2.0, 4.0]])}, [2]))
+        >>> norm.mean.tolist(), int(norm.count)
+        ([1.0, 4.0], 2)
+    """
+
+    def __init__(self, actor: nn.Module, loss: nn.Module, key="observation_goal") -> None:
+        norms = [m for m in actor.modules() if isinstance(m, RunningNorm)]
+        if not norms:
+            raise ValueError("network.obs_norm_running=true needs network.obs_norm=true: the actor has no normaliser.")
+        self.source, self.others, self.key = norms[0], norms[1:], key
+        # (params of the loss, the normaliser paths inside them) for each network the loss copied
+        self.copies = []
+        # (a TorchRL loss registers its ``<name>_params``; the network itself is a plain attribute)
+        for name, params in loss.named_children():
+            net = getattr(loss, name.removeprefix("target_")[: -len("_params")], None) if name.endswith("_params") else None
+            if isinstance(params, TensorDictBase) and isinstance(net, nn.Module):
+                self.copies += [(params, path) for path in _norm_paths(net)]
+
+    @torch.no_grad()
+    def __call__(self, batch: TensorDictBase) -> None:
+        src = self.source
+        src.update(batch.get(self.key))
+        for norm in self.others:
+            for name in ("count", "mean", "var"):
+                getattr(norm, name).copy_(getattr(src, name))
+        for params, path in self.copies:
+            for name in ("count", "mean", "var"):
+                dst = params.get((*path, name))
+                if dst.data_ptr() != getattr(src, name).data_ptr():
+                    dst.copy_(getattr(src, name).expand_as(dst))
+        return None
+
+
 @torch.no_grad()
 def fit_obs_norm(
     norms,
@@ -93,7 +155,8 @@ def fit_obs_norm(
     key="observation_goal",
     heuristic_prob: float = 0.5,
 ) -> int:
-    """Fits running normalisers on ``episodes`` episodes before training (they stay frozen after).
+    """Fits running normalisers on ``episodes`` episodes before training (frozen after, unless a
+    :class:`RunningNormUpdate` hook goes on updating them).
 
     Each step, the heuristic acts with probability ``heuristic_prob`` (1/2) and a uniformly
     random action otherwise (:class:`~torchrl_sherpa.relay.StepwiseInjectionPolicy`), so the

@@ -167,6 +167,7 @@ class NetworkConfig:
     activation: str = "relu"
     obs_norm: bool = True
     obs_norm_episodes: int = _r(10, 0)  #: episodes (heuristic + random actions) that fit the frozen normaliser
+    obs_norm_running: bool = False  #: the normaliser goes on merging every collected batch (DDPG+HER's; a departure)
     critic_layer_norm: bool = False  #: LayerNorm after each hidden layer of the critics (RLPD; a departure)
     num_critics: int = _r(2, 2)  #: critics; > 2: REDQ's ensemble (TorchRL REDQLoss; a departure)
     critic_subset: int = _r(2, 1)  #: with num_critics > 2: critics in the target's random-subset min

@@ -165,6 +165,12 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
                else f"uses REDQLoss (network.num_critics={cfg.network.num_critics})")
         raise ValueError(f"compile.fused=true computes SAC's twin-critic loss on plain tensors; {method.name} {why}. "
                          "Use compile.fused=false.")
+    n = cfg.network
+    if n.obs_norm_running and (not n.obs_norm or cfg.collector.asynchronous or method.make_loss is not None):
+        why = ("needs network.obs_norm=true" if not n.obs_norm else "updates the learner's networks, not the copy "
+               "that collector.asynchronous=true steps in its worker" if cfg.collector.asynchronous
+               else f"is for the actor-critic methods; {method.name} fits its own normalisers on its demonstrations")
+        raise ValueError(f"network.obs_norm_running=true {why}.")
     if uses_redq(cfg) and method.agent_kind(cfg) != "sac":
         raise ValueError(f"network.num_critics={cfg.network.num_critics} (REDQ) needs a SAC method; {method.name} "
                          "trains TD3. Use network.num_critics=2.")

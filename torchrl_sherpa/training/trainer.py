@@ -31,18 +31,13 @@ from torchrl_sherpa.checkpoint import CheckpointError, remove_partial
 from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.evaluation import evaluate
 from torchrl_sherpa.heuristics import build_heuristic
-from torchrl_sherpa.normalization import fit_obs_norm
+from torchrl_sherpa.normalization import RunningNormUpdate, fit_obs_norm
 from torchrl_sherpa.training.collection import TrainEnvFactory
 from torchrl_sherpa.training.config import SherpaConfig, resolve_device, validate_config
 from torchrl_sherpa.training.levers import autocast_dtype
 from torchrl_sherpa.training.factories import make_collector, make_logger, make_optimizer, make_target_updater, running_norms
 from torchrl_sherpa.training.hooks import (
-    CheckpointHook,
-    EvalHook,
-    GuardedOptimizationStepper,
-    HeuristicCheck,
-    NonFiniteLossError,
-    ScheduleStep,
+    CheckpointHook, EvalHook, GuardedOptimizationStepper, HeuristicCheck, NonFiniteLossError, ScheduleStep,
 )
 from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.observers import TrainMetrics, VideoHook
@@ -178,6 +173,8 @@ def build_run(
     if callable(getattr(parts.policy, "check_finite", None)):
         # before the replay's hook: a batch in which the heuristic acted with NaN is not stored
         trainer.register_op("batch_process", HeuristicCheck(parts.policy, remote=remote))
+    if cfg.network.obs_norm_running:  # before the replay's hook; on every batch, the warm-up's included
+        trainer.register_op("batch_process", RunningNormUpdate(parts.actor, parts.base_loss))
     if callable(getattr(parts.policy, "prob", None)):  # a decaying injection schedule (saved with the policy)
         trainer.register_op("batch_process", ScheduleStep(parts.policy))
     if callable(getattr(parts.loss, "set_frames", None)):  # bc.decay_frames: the weight follows the frames
