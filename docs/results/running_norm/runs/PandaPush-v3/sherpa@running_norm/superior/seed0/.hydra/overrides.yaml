@@ -1,0 +1,6 @@
+- env.task=PandaPush-v3
+- +method_label=sherpa@running_norm
+- seed=0
+- resume=auto
+- collector.total_frames=20000
+- progress_bar=False
