@@ -1,0 +1,7 @@
+- env.task=FetchPickAndPlace-v4
+- +method_label=sherpa@fast
+- seed=0
+- heuristic.variant=superior
+- resume=auto
+- collector.total_frames=80000
+- progress_bar=False

@@ -1,0 +1,7 @@
+- env.task=FetchPickAndPlace-v4
+- +method_label=sac_her
+- seed=0
+- heuristic.variant=inferior
+- resume=auto
+- collector.total_frames=80000
+- progress_bar=False
