@@ -372,11 +372,6 @@ def test_first_reach():
 
 # -- a running input normaliser (network.obs_norm_running) ------------------------------------------
 
-def _norm_stats(params, prefix):
-    return {k: v.clone() for k, v in params.items(include_nested=True, leaves_only=True)
-            if k[-1] in ("mean", "var", "count") and k[0] == prefix}
-
-
 @pytest.mark.parametrize("method", ["sherpa", "td3_her"])
 def test_running_norm_merges_every_collected_row_into_the_actor_and_the_losss_critics(tmp_path, method):
     from torchrl_sherpa.normalization import RunningNorm
