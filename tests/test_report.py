@@ -351,6 +351,25 @@ def test_archived_records_regenerate_the_report_without_the_run_directories(tiny
     assert subprocess.run(["git", "check-ignore", "-q", "runs/T/m/v/seed0/summary.json"], cwd=ROOT).returncode == 0
 
 
+def test_an_archive_keeps_every_scalar_csv_the_logger_files_in_subfolders(tmp_path):
+    # the CSV logger files "eval/milestone/stacked" as scalars/eval/milestone/stacked.csv: a
+    # pattern of one level kept only the losses, and the in-run eval, train and time metrics were lost
+    from torchrl_sherpa.training.rundir import archive_runs
+
+    run = tmp_path / "runs" / "FetchStack-v0" / "sherpa+pr" / "superior" / "seed0"
+    scalars = run / "sherpa+pr_FetchStack-v0_superior_s0" / "scalars"
+    for name in ("alpha", "eval/success", "eval/milestone/stacked", "time/env_steps_per_s"):
+        (scalars / name).parent.mkdir(parents=True, exist_ok=True)
+        (scalars / f"{name}.csv").write_text("0,0.0\n2500,0.5\n")
+    (run / "config.yaml").write_text("seed: 0\n")
+    (record,) = archive_runs(tmp_path / "runs", tmp_path / "archive")
+    prefix = "sherpa+pr_FetchStack-v0_superior_s0/scalars/"
+    assert sorted(record["files"]) == ["config.yaml"] + [prefix + n for n in (
+        "alpha.csv", "eval/milestone/stacked.csv", "eval/success.csv", "time/env_steps_per_s.csv")]
+    copy = tmp_path / "archive" / "FetchStack-v0" / "sherpa+pr" / "superior" / "seed0"
+    assert (copy / prefix / "eval/milestone/stacked.csv").read_text() == "0,0.0\n2500,0.5\n"
+
+
 def test_an_archived_run_in_progress_keeps_its_frames_and_a_new_archive_replaces_its_record(tmp_path):
     from omegaconf import OmegaConf
 

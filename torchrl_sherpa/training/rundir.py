@@ -45,10 +45,11 @@ RESUME_SAFE_KEYS = (
 #: W&B folders and the lock stay behind)
 RECORD_PATTERNS = (
     "config.yaml", "config.resume-*.yaml", "summary.json", "summary_*frames.json", "eval_*.json", ".hydra/*.yaml",
-    "*.log", "*/scalars/*.csv",
+    "*.log", "*/scalars/**/*.csv",
 )
-#: the patterns whose files ``max_bytes`` may leave out (the report reads none of them)
-_CAPPED = ("*.log", "*/scalars/*.csv")
+#: the patterns whose files ``max_bytes`` may leave out (the report reads none of them; the
+#: in-run milestone figure reads ``scalars/eval/milestone/*.csv`` and draws what is there)
+_CAPPED = ("*.log", "*/scalars/**/*.csv")
 #: written by :meth:`RunDir.copy_record` into the copy: where it came from, when, the last checkpoint
 RECORD_FILE = "record.json"
 
