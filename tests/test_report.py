@@ -177,7 +177,9 @@ def test_report_from_a_tiny_real_sweep_with_wandb(tiny_sweep, tmp_path):
     cells = {(c["label"], c["variant"]): c["seeds"] for c in results["cells"]}
     assert cells[("sherpa", "superior")] == [0, 1] and cells[("sherpa", "inferior")] == [0]
     (run,) = (out / "wandb").glob("offline-run-*")  # tables and images went to the (offline) W&B run
-    assert len(list(run.glob("files/media/images/report/*.png"))) == 3
+    # Fig. 3, 4, 5 and where the in-run evals stall (FetchReach's one milestone, logged by every run)
+    assert len(list(run.glob("files/media/images/report/*.png"))) == 4
+    assert (out / "milestones_FetchReach-v4.png").is_file()
     tables = {p.name.split("_0_")[0] for p in run.glob("files/media/table/report/*.table.json")}
     assert tables == {"table_i", "table_ii", "segments", "heuristic_variants"}
 
@@ -217,6 +219,37 @@ def test_milestone_table_shows_where_the_actor_and_the_heuristic_stall(tmp_path)
     header, rows = milestone_table(collect(load_summaries(tmp_path)))
     assert rows[0][3] == "3" and rows[0][4] == "0.0 ± 0.0"
     assert rows[0][-1] == "block1_grasped 30 · block1_placed 7 · block2_grasped 0 · stacked 0"
+
+
+def test_the_milestone_figure_reads_the_in_run_milestone_scalars_in_task_order(tmp_path):
+    from torchrl_sherpa.heuristics import make_heuristic
+    from torchrl_sherpa.report import _mean_curves
+    from torchrl_sherpa.screening import milestone_curves
+
+    order = list(make_heuristic("FetchStack-v0").condition_names)
+    for seed, grasp in enumerate([(0.0, 0.5, 1.0), (0.0, 0.1, 0.6)]):
+        s = {**_summary("FetchStack-v0", "sherpa+pr", seed, [0.0, 0.0, 0.2]), "total_frames": 100}
+        _write(tmp_path, s)
+        folder = tmp_path / "FetchStack-v0/sherpa+pr/superior" / f"seed{seed}" / "logger" / "scalars/eval/milestone"
+        folder.mkdir(parents=True)
+        for name in reversed(order):  # files in no particular order; a resumed run logged 50 twice
+            values = grasp if name == order[0] else (0.0, 0.0, 0.0)
+            (folder / f"{name}.csv").write_text(f"0,{values[0]}\n50,0.9\n50,{values[1]}\n100,{values[2]}\n")
+    _write(tmp_path, {**_summary("FetchStack-v0", "sac_her", 0, [0.0, 0.0, 0.0]), "total_frames": 100})  # none logged
+    runs = {s["seed"]: s for s in load_summaries(tmp_path) if s["label"] == "sherpa+pr"}
+    frames, share = milestone_curves(runs[0])[order[0]]
+    assert list(milestone_curves(runs[0])) == order
+    assert frames.tolist() == [0, 50, 100] and share.tolist() == [0.0, 0.5, 1.0]
+    x, mean = _mean_curves(list(runs.values()))[order[0]]
+    assert np.allclose(mean, [0.0, 30.0, 80.0])
+    assert milestone_curves({**runs[0], "_path": str(tmp_path / "nowhere")}) == {}
+    out = write_report(tmp_path, tmp_path / "report")
+    assert [f.name for f in out["figures"] if f.name.startswith("milestones")] == ["milestones_FetchStack-v0.png"]
+    assert (tmp_path / "report/milestones_FetchStack-v0.png").stat().st_size > 10_000
+    assert "![milestones_FetchStack-v0](milestones_FetchStack-v0.png)" in (tmp_path / "report/report.md").read_text()
+    # a task whose runs logged no milestones has no such figure
+    other = write_report(tmp_path / "FetchStack-v0/sac_her", tmp_path / "report2")
+    assert not any(f.name.startswith("milestones") for f in other["figures"])
 
 
 def test_final_table_pairs_each_actor_with_its_heuristic_and_counts_seeds_significantly_above(tmp_path):

@@ -10,6 +10,9 @@
   and **Fig. 5** (superior vs inferior heuristic: one table and figure per label that ran both,
   ``heuristics_<task>.png`` for ``sherpa``, ``heuristics_<task>_<label>.png`` for the others)
   where those runs exist.
+* **Where episodes stall** (``milestones_<task>.png``): per label, the share of in-run eval
+  episodes reaching each of the heuristic's milestone conditions over env steps, read from the
+  runs' CSV scalars ``eval/milestone/<name>``.
 
 Tables I and II and the figures are read from ``summary.json`` files: ``task``, ``label``,
 ``variant``, ``seed``, ``eval_curve``, ``max_success``, ``auc``, ``heuristic_success``. The
@@ -35,7 +38,7 @@ import numpy as np
 
 from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.metrics import norm_scores
-from torchrl_sherpa.screening import final_table, lever_table, milestone_table, runs_in_progress
+from torchrl_sherpa.screening import final_table, lever_table, milestone_curves, milestone_table, runs_in_progress
 from torchrl_sherpa.training.labels import DEFAULT_SEGMENTS, parse_method_label, split_segments
 from torchrl_sherpa.training.methods import get_method
 from torchrl_sherpa.training.rundir import RunDir
@@ -347,6 +350,63 @@ def plot_heuristics(cells, task: str, path: Path, label: str = "sherpa") -> Path
     return _save(fig, path)
 
 
+def _mean_curves(runs: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per milestone, the mean share in % over the seeds that logged it, on the union of their
+    eval frames (each seed interpolated as in :meth:`Cell.curve`), in the first seed's order."""
+    per_seed = [c for c in (milestone_curves(r) for r in runs) if c]
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name in dict.fromkeys(n for c in per_seed for n in c):
+        curves = [c[name] for c in per_seed if name in c]
+        grid = np.unique(np.concatenate([f for f, _ in curves]))
+        out[name] = grid, 100 * np.mean([np.interp(grid, f, y) for f, y in curves], 0)
+    return out
+
+
+def plot_milestones(cells, task: str, variant: str, path: Path) -> Path | None:
+    """Where the in-run evaluations stall: one panel per label, the share of eval episodes in which
+    each of the heuristic's milestone conditions held (mean over seeds, from the runs' logged
+    ``eval/milestone/<name>``) over env steps, with the eval success and the heuristic's success;
+    ``None`` if no run of ``task`` logged milestones."""
+    panels = []
+    for lab in _sort_labels(lab for (t, lab, v) in cells if t == task and v == variant and lab != "heuristic"):
+        curves = _mean_curves(cells[(task, lab, variant)].runs)
+        if curves:
+            panels.append((lab, curves))
+    if not panels:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = min(3, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(max(6.0, 4.5 * cols), 3.6 * rows + 0.4), dpi=100, squeeze=False, sharey=True)
+    h, _ = heuristic_success(cells, task, variant)
+    for ax, (lab, curves) in zip(axes.flat, panels):
+        for i, (name, (x, y)) in enumerate(curves.items()):
+            ax.plot(x, y, color=f"C{i}", label=name)
+        x, m, _ = cells[(task, lab, variant)].curve()
+        ax.plot(x, m, color="k", lw=2, label="success")
+        if not math.isnan(h):
+            ax.axhline(h, color="k", ls="--", lw=1, label=f"heuristic ({h:.1f}%)")
+        n = len(cells[(task, lab, variant)].runs)
+        ax.set_title(f"{lab} ({n} seed{'s' if n != 1 else ''})", fontsize=10)
+        ax.set_xlabel("env steps")
+        ax.set_ylim(-2, 102)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("eval episodes (%)")
+    fig.suptitle(f"{task}: milestones reached in the in-run evaluations\n({variant} heuristic)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def _variant_key(label: str) -> str:
     """The table name of ``label``'s Fig. 5 table: ``heuristic_variants`` for ``sherpa``, else suffixed."""
     return "heuristic_variants" if label == "sherpa" else f"heuristic_variants:{label}"
@@ -458,7 +518,8 @@ def write_report(
         seg = [plot_segments(cells, task, variant, out / f"segments_{safe}{_suffix(b)}.png", b)
                for b in _segment_bases(cells, variant)]
         fig5 = [plot_heuristics(cells, task, out / f"heuristics_{safe}{_suffix(lab)}.png", lab) for lab in fig5_labels]
-        for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"), *seg, *fig5):
+        stall = plot_milestones(cells, task, variant, out / f"milestones_{safe}.png")
+        for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"), *seg, *fig5, stall):
             if fig is not None:
                 figures.append(fig)
     titles = {

@@ -26,7 +26,8 @@ import numpy as np
 
 from torchrl_sherpa.envs import TASKS
 
-__all__ = ["final_eval", "final_table", "first_reach", "lever_table", "milestone_table", "paired_p", "runs_in_progress"]
+__all__ = ["final_eval", "final_table", "first_reach", "lever_table", "milestone_curves", "milestone_table", "paired_p",
+           "runs_in_progress"]
 
 _EVAL = re.compile(r"^eval_(?P<frames>[0-9]+)frames_(?P<episodes>[0-9]+)ep_seed(?P<seed>[0-9]+)\.json$")
 
@@ -194,6 +195,54 @@ def milestone_table(cells: dict[tuple[str, str, str], Any]):
             success += " / " + _mean([e["heuristic"]["success"] for e in evals], 1, 100.0)
         rows.append([task, lab, var, str(len(evals)), success, " · ".join(parts)])
     return (MILESTONE_HEADER, rows) if rows else None
+
+
+def _read_scalar_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """``(steps, values)`` of a CSV logger file (``step,value`` lines); a step logged twice (a run
+    resumed past an evaluation it had logged) keeps its last value; unreadable lines are skipped."""
+    by_step: dict[int, float] = {}
+    for line in path.read_text().splitlines():
+        step, _, value = line.partition(",")
+        try:
+            by_step[int(float(step))] = float(value)
+        except ValueError:
+            continue
+    steps = np.array(sorted(by_step), dtype=float)
+    return steps, np.array([by_step[int(x)] for x in steps], dtype=float)
+
+
+def _milestone_order(names: set[str], run: dict) -> list[str]:
+    """``names`` in the heuristic's task order: the final evaluation's ``milestone_names``, else the
+    built-in heuristic's ``condition_names`` for the run's task and variant, else sorted."""
+    ev = final_eval(run) or {}
+    candidates = [ev.get("milestone_names") or ()]
+    try:
+        from torchrl_sherpa.heuristics import make_heuristic
+
+        candidates.append(make_heuristic(run["task"], run.get("variant", "superior")).condition_names)
+    except (KeyError, ValueError, TypeError):
+        pass
+    for order in candidates:
+        if set(order) == names:
+            return list(order)
+    return sorted(names)
+
+
+def milestone_curves(run: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The in-run evaluations' milestone shares of one run: ``{name: (frames, share)}``, read from
+    the CSV logger's ``scalars/eval/milestone/<name>.csv`` beside the run's summary (written by
+    :class:`~torchrl_sherpa.training.hooks.EvalHook` for a heuristic with milestone conditions,
+    and kept by ``report.py --archive``), in the heuristic's task order; ``{}`` if there are none.
+
+    Examples:
+        >>> milestone_curves({"_path": "/nonexistent", "task": "FetchStack-v0"})
+        {}
+    """
+    where = Path(run.get("_path") or run.get("run_dir") or ".")
+    files = {p.stem: p for p in sorted(where.glob("*/scalars/eval/milestone/*.csv"))}
+    curves = {name: _read_scalar_csv(p) for name, p in files.items()}
+    curves = {name: c for name, c in curves.items() if c[0].size}
+    return {name: curves[name] for name in _milestone_order(set(curves), run)} if curves else {}
 
 
 def runs_in_progress(root: str | Path) -> list[list[str]]:
