@@ -381,7 +381,8 @@ def plot_milestones(cells, task: str, variant: str, path: Path) -> Path | None:
 
     cols = min(3, len(panels))
     rows = -(-len(panels) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(max(6.0, 4.5 * cols), 3.6 * rows + 0.4), dpi=100, squeeze=False, sharey=True)
+    fig, axes = plt.subplots(rows, cols, figsize=(max(6.0, 4.5 * cols), 3.6 * rows + 0.4), dpi=100,
+                             squeeze=False, sharey=True)
     h, _ = heuristic_success(cells, task, variant)
     for ax, (lab, curves) in zip(axes.flat, panels):
         for i, (name, (x, y)) in enumerate(curves.items()):
