@@ -378,6 +378,7 @@ def plot_milestones(cells, task: str, variant: str, path: Path) -> Path | None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     cols = min(3, len(panels))
     rows = -(-len(panels) // cols)
@@ -394,6 +395,7 @@ def plot_milestones(cells, task: str, variant: str, path: Path) -> Path | None:
         n = len(cells[(task, lab, variant)].runs)
         ax.set_title(f"{lab} ({n} seed{'s' if n != 1 else ''})", fontsize=10)
         ax.set_xlabel("env steps")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k" if v else "0"))
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
