@@ -127,11 +127,16 @@ class Cell:
 
         Each seed's curve is linearly interpolated (held constant past its ends), as in eq. 12.
         """
-        curves = [(np.asarray(r["eval_curve"]["frames"], float), 100 * np.asarray(r["eval_curve"]["success"], float))
-                  for r in self.runs]
-        grid = np.unique(np.concatenate([f for f, _ in curves]))
-        ys = np.stack([np.interp(grid, f, y) for f, y in curves])
-        return grid, ys.mean(0), ys.std(0, ddof=1) if len(ys) > 1 else np.zeros_like(grid)
+        return _mean_over_seeds([(np.asarray(r["eval_curve"]["frames"], float),
+                                  100 * np.asarray(r["eval_curve"]["success"], float)) for r in self.runs])
+
+
+def _mean_over_seeds(curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(grid, mean, std)`` of per-seed ``(frames, values)`` curves on the union of their frames,
+    each linearly interpolated (held constant past its ends); the std is 0 for one seed."""
+    grid = np.unique(np.concatenate([f for f, _ in curves]))
+    ys = np.stack([np.interp(grid, f, y) for f, y in curves])
+    return grid, ys.mean(0), ys.std(0, ddof=1) if len(ys) > 1 else np.zeros_like(grid)
 
 
 def collect(summaries: Iterable[dict], duplicates: list | None = None) -> dict[tuple[str, str, str], Cell]:
@@ -352,13 +357,12 @@ def plot_heuristics(cells, task: str, path: Path, label: str = "sherpa") -> Path
 
 def _mean_curves(runs: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per milestone, the mean share in % over the seeds that logged it, on the union of their
-    eval frames (each seed interpolated as in :meth:`Cell.curve`), in the first seed's order."""
+    eval frames (:func:`_mean_over_seeds`), in the first seed's order."""
     per_seed = [c for c in (milestone_curves(r) for r in runs) if c]
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name in dict.fromkeys(n for c in per_seed for n in c):
-        curves = [c[name] for c in per_seed if name in c]
-        grid = np.unique(np.concatenate([f for f, _ in curves]))
-        out[name] = grid, 100 * np.mean([np.interp(grid, f, y) for f, y in curves], 0)
+        grid, mean, _ = _mean_over_seeds([c[name] for c in per_seed if name in c])
+        out[name] = grid, 100 * mean
     return out
 
 
