@@ -223,7 +223,7 @@ def test_milestone_table_shows_where_the_actor_and_the_heuristic_stall(tmp_path)
 
 def test_the_milestone_figure_reads_the_in_run_milestone_scalars_in_task_order(tmp_path):
     from torchrl_sherpa.heuristics import make_heuristic
-    from torchrl_sherpa.report import _mean_curves
+    from torchrl_sherpa.figures import _mean_curves
     from torchrl_sherpa.screening import milestone_curves
 
     order = list(make_heuristic("FetchStack-v0").condition_names)

@@ -1,0 +1,167 @@
+"""The report's figures (PNG, matplotlib's Agg backend), drawn from :class:`~torchrl_sherpa.cells.Cell` objects.
+
+* :func:`plot_curves`: Fig. 3, one line per method (mean ± std over seeds), the heuristic as a line;
+* :func:`plot_segments`: Fig. 4, a label with n segments (``<label>-seg<n>``);
+* :func:`plot_heuristics`: Fig. 5, a label trained with each heuristic variant;
+* :func:`plot_milestones`: where episodes stall, the share of in-run eval episodes at each of the
+  heuristic's milestones over env steps, one panel per label.
+
+Each returns the path it wrote, or ``None`` where its runs do not exist.
+
+Examples:
+    >>> import tempfile
+    >>> from torchrl_sherpa.cells import Cell
+    >>> run = {"seed": 0, "eval_curve": {"frames": [0, 1000], "success": [0.0, 0.5]}, "heuristic_success": 0.9}
+    >>> cells = {("FetchReach-v4", "sherpa", "superior"): Cell("FetchReach-v4", "sherpa", "superior", [run])}
+    >>> plot_curves(cells, "FetchReach-v4", "superior", Path(tempfile.mkdtemp()) / "c.png").name
+    'c.png'
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from torchrl_sherpa.cells import (
+    heuristic_success,
+    is_ablation,
+    mean_over_seeds,
+    segment_runs,
+    sort_labels,
+    variants_of,
+)
+from torchrl_sherpa.screening import milestone_curves
+
+__all__ = ["plot_curves", "plot_heuristics", "plot_milestones", "plot_segments"]
+
+
+def _plot_cells(ax, cells_and_names, colors=None) -> None:
+    for i, (cell, name) in enumerate(cells_and_names):
+        x, m, s = cell.curve()
+        n = len(cell.runs)
+        line, = ax.plot(x, m, label=f"{name} ({n} seed{'s' if n != 1 else ''})", color=None if colors is None else colors[i])
+        ax.fill_between(x, m - s, m + s, alpha=0.2, color=line.get_color())
+
+
+def _figure(title: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+    ax.set_title(title)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("eval success (%)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    return fig, ax
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.axes[0].legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_curves(cells, task: str, variant: str, path: Path) -> Path | None:
+    """Fig. 3: one line per method (mean ± std over seeds), the heuristic as a horizontal line."""
+    labels = sort_labels(lab for (t, lab, v) in cells if t == task and v == variant
+                         and lab != "heuristic" and not is_ablation(lab))
+    if not labels:
+        return None
+    fig, ax = _figure(f"{task} ({variant} heuristic)")
+    _plot_cells(ax, [(cells[(task, lab, variant)], lab) for lab in labels])
+    h, _ = heuristic_success(cells, task, variant)
+    if not math.isnan(h):
+        ax.axhline(h, color="k", ls="--", lw=1, label=f"heuristic ({h:.1f}%)")
+    return _save(fig, path)
+
+
+def plot_segments(cells, task: str, variant: str, path: Path, base: str = "sherpa") -> Path | None:
+    """Fig. 4: ``base`` with n segments (``base-seg<n>``; ``base`` itself is n = 2); ``None`` without ablation runs."""
+    runs = segment_runs(cells, task, variant, base)
+    if len(runs) < 2:
+        return None
+    fig, ax = _figure(f"{task}: number of segments ({base})")
+    _plot_cells(ax, [(runs[n], f"n = {n}") for n in sorted(runs)])
+    return _save(fig, path)
+
+
+def plot_heuristics(cells, task: str, path: Path, label: str = "sherpa") -> Path | None:
+    """Fig. 5: ``label`` trained with each heuristic variant, and each heuristic's success."""
+    variants = variants_of(cells, task, label)
+    if len(variants) < 2:
+        return None
+    fig, ax = _figure(f"{task}: heuristic quality")
+    _plot_cells(ax, [(cells[(task, label, v)], f"{label}, {v}") for v in variants])
+    for i, v in enumerate(variants):
+        h, _ = heuristic_success(cells, task, v)
+        if not math.isnan(h):
+            ax.axhline(h, color=f"C{i}", ls="--", lw=1, label=f"heuristic {v} ({h:.1f}%)")
+    return _save(fig, path)
+
+
+def _mean_curves(runs: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per milestone, the mean share in % over the seeds that logged it, on the union of their
+    eval frames (:func:`mean_over_seeds`), in the first seed's order."""
+    per_seed = [c for c in (milestone_curves(r) for r in runs) if c]
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name in dict.fromkeys(n for c in per_seed for n in c):
+        grid, mean, _ = mean_over_seeds([c[name] for c in per_seed if name in c])
+        out[name] = grid, 100 * mean
+    return out
+
+
+def plot_milestones(cells, task: str, variant: str, path: Path) -> Path | None:
+    """Where the in-run evaluations stall: one panel per label, the share of eval episodes in which
+    each of the heuristic's milestone conditions held (mean over seeds, from the runs' logged
+    ``eval/milestone/<name>``) over env steps, with the eval success and the heuristic's success;
+    ``None`` if no run of ``task`` logged milestones."""
+    panels = []
+    for lab in sort_labels(lab for (t, lab, v) in cells if t == task and v == variant and lab != "heuristic"):
+        curves = _mean_curves(cells[(task, lab, variant)].runs)
+        if curves:
+            panels.append((lab, curves))
+    if not panels:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
+
+    cols = min(3, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(max(6.0, 4.5 * cols), 3.6 * rows + 0.4), dpi=100,
+                             squeeze=False, sharey=True)
+    h, _ = heuristic_success(cells, task, variant)
+    for ax, (lab, curves) in zip(axes.flat, panels):
+        for i, (name, (x, y)) in enumerate(curves.items()):
+            ax.plot(x, y, color=f"C{i}", label=name)
+        x, m, _ = cells[(task, lab, variant)].curve()
+        ax.plot(x, m, color="k", lw=2, label="success")
+        if not math.isnan(h):
+            ax.axhline(h, color="k", ls="--", lw=1, label=f"heuristic ({h:.1f}%)")
+        n = len(cells[(task, lab, variant)].runs)
+        ax.set_title(f"{lab} ({n} seed{'s' if n != 1 else ''})", fontsize=10)
+        ax.set_xlabel("env steps")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k" if v else "0"))
+        ax.set_ylim(-2, 102)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("eval episodes (%)")
+    fig.suptitle(f"{task}: milestones reached in the in-run evaluations\n({variant} heuristic)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
