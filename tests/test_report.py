@@ -467,3 +467,42 @@ def test_an_archived_run_in_progress_keeps_its_frames_and_a_new_archive_replaces
     for _ in range(2):  # a dest inside the runs tree: its copies are not copied again
         assert len(archive_runs(root, root / "archive")) == 2
     assert not list((root / "archive").rglob("archive")) and not list(tmp_path.rglob("*.record-tmp"))
+
+
+def _outcome_eval(run_dir: Path, frames: int, wins: list[int], starts: list[float], seed: int = 0) -> None:
+    (run_dir / f"eval_{frames}frames_{len(wins)}ep_seed{seed}.json").write_text(json.dumps(
+        {"success": sum(wins) / len(wins), "episodes": len(wins), "seed": seed,
+         "outcomes": {"per_episode": {"success": wins, "goal_distance_start": starts}}}))
+
+
+def test_between_table_pairs_two_labels_actors_episode_by_episode(tmp_path):
+    from torchrl_sherpa.metrics import mcnemar_exact
+    from torchrl_sherpa.screening import between_table
+
+    starts = [0.1 * (i + 1) for i in range(10)]
+    plays = {"sherpa+pr": [1, 1, 1, 1, 1, 1, 1, 1, 0, 0],   # 8 of 10
+             "rlingua": [1, 1, 1, 0, 0, 0, 0, 0, 0, 1],     # 4 of 10: 3 in common, 1 its own
+             "sac_her": [0] * 10}
+    for lab, wins in plays.items():
+        _write(tmp_path, {**_summary("FetchStack-v0", lab, 0, [0.0, 0.0, 0.5]), "total_frames": 100})
+        _outcome_eval(tmp_path / "FetchStack-v0" / lab / "superior/seed0", 100, wins, starts)
+    _write(tmp_path, {**_summary("FetchStack-v0", "herpa", 0, [0.0, 0.0, 0.0]), "total_frames": 100})  # counts only
+    _final_eval(tmp_path / "FetchStack-v0/herpa/superior/seed0", 100, 0.0, 1.0, 1e-9)
+    header, rows = between_table(collect(load_summaries(tmp_path)))
+    by = {(r[3], r[4]): dict(zip(header, r)) for r in rows}
+    assert list(by) == [("sherpa+pr", "rlingua"), ("sherpa+pr", "sac_her"), ("rlingua", "sac_her")]
+    row = by[("sherpa+pr", "rlingua")]
+    assert (row["A %"], row["B %"], row["episodes"]) == ("80.0", "40.0", "10")
+    assert row["both / A only / B only / neither"] == "3 / 5 / 1 / 1"
+    assert row["McNemar p (A vs B)"] == f"{mcnemar_exact(5, 1):.2g}"
+    assert by[("sherpa+pr", "sac_her")]["both / A only / B only / neither"] == "0 / 8 / 0 / 2"
+    # an evaluation of other episodes (another eval seed) is not paired, and says so
+    (tmp_path / "FetchStack-v0/sac_her/superior/seed0/eval_100frames_10ep_seed0.json").unlink()
+    _outcome_eval(tmp_path / "FetchStack-v0/sac_her/superior/seed0", 100, [0] * 10, starts[::-1], seed=1)
+    header, rows = between_table(collect(load_summaries(tmp_path)))
+    row = {(r[3], r[4]): dict(zip(header, r)) for r in rows}[("sherpa+pr", "sac_her")]
+    assert row["McNemar p (A vs B)"] == "not the same episodes" and row["both / A only / B only / neither"] == "–"
+    # in the report, with its title
+    write_report(tmp_path, tmp_path / "report")
+    md = (tmp_path / "report/report.md").read_text()
+    assert "## Final actors paired with each other on the same episodes" in md and "| 3 / 5 / 1 / 1 |" in md

@@ -17,7 +17,9 @@
 Tables I and II and the figures are read from ``summary.json`` files: ``task``, ``label``,
 ``variant``, ``seed``, ``eval_curve``, ``max_success``, ``auc``, ``heuristic_success``. The
 presets, final-actor and milestone tables (:mod:`~torchrl_sherpa.screening`) also read each
-run's final 500-episode ``eval_*.json`` (``recipes/eval_run.py``). The runs are read and
+run's final 500-episode ``eval_*.json`` (``recipes/eval_run.py``); where those kept each
+episode (``outcomes=true``), the actors of two labels are also paired with each other on the
+same episodes (:func:`~torchrl_sherpa.screening.between_table`). The runs are read and
 grouped by :mod:`torchrl_sherpa.cells`, the figures drawn by :mod:`torchrl_sherpa.figures`;
 this module writes the tables and the report.
 
@@ -53,7 +55,7 @@ from torchrl_sherpa.cells import (
 from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.figures import plot_curves, plot_heuristics, plot_milestones, plot_segments
 from torchrl_sherpa.metrics import norm_scores
-from torchrl_sherpa.screening import final_table, lever_table, milestone_table, runs_in_progress
+from torchrl_sherpa.screening import between_table, final_table, lever_table, milestone_table, runs_in_progress
 
 __all__ = ["Cell", "collect", "fmt", "load_summaries", "mixed_budgets", "table_i", "table_ii", "write_report"]
 
@@ -214,7 +216,8 @@ def write_report(
     for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
                     *((_variant_key(lab), _variant_table(cells, lab)) for lab in fig5_labels),
                     ("levers", lever_table(cells, variant)),
-                    ("final", final_table(cells)), ("milestones", milestone_table(cells))):
+                    ("final", final_table(cells)), ("between", between_table(cells)),
+                    ("milestones", milestone_table(cells))):
         if t is not None:
             tables[name] = t
     figures: list[Path] = []
@@ -238,6 +241,8 @@ def write_report(
                   "final actor and heuristic on the same eval_run episodes)",
         "final": "Final actor vs its heuristic on the same episodes (every run with an `eval_run ... heuristic=true`; "
                  "exact McNemar p per seed)",
+        "between": "Final actors paired with each other on the same episodes (every two labels of a task, "
+                   "heuristic and seed whose `eval_run` kept per-episode outcomes, `outcomes=true`; exact McNemar p)",
         "milestones": "Where episodes stall: the share of the final evaluation's episodes in which each of the "
                       "heuristic's milestone conditions held, actor / heuristic on the same episodes (mean over seeds; "
                       "the conditions are mutually exclusive, so a later one can hide an earlier one)",

@@ -6,7 +6,10 @@ with the most episodes at the run's last frame), the heuristic on the same episo
 seed's exact McNemar p-value (:func:`paired_p`: "unpaired" where the episodes may differ), the in-run Max and AUC, the env steps to the first in-run
 evaluation at or above 90%, the wall minutes, the CPU minutes of the training process ("–" for
 runs written before ``summary.json`` held ``cpu_time_s``) and the mean load average (how many
-processes shared the cores; the host's CPU count beside it).
+processes shared the cores; the host's CPU count beside it). The same final evaluations give
+the final-actor table (each actor against its heuristic, :func:`final_table`), the actors of two
+labels against each other on the same episodes (:func:`between_table`) and where episodes
+stall (:func:`milestone_table`, :func:`milestone_curves`).
 
 Examples:
     >>> first_reach({"frames": [0, 2500, 5000], "success": [0.1, 0.95, 0.9]}, 0.9)
@@ -18,16 +21,19 @@ Examples:
 from __future__ import annotations
 
 import json
+import math
 import re
+from collections import defaultdict
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
 from torchrl_sherpa.envs import TASKS
+from torchrl_sherpa.metrics import mcnemar_exact
 
-__all__ = ["final_eval", "final_table", "first_reach", "lever_table", "milestone_curves", "milestone_table", "paired_p",
-           "runs_in_progress"]
+__all__ = ["between_table", "episode_record", "final_eval", "final_table", "first_reach", "lever_table",
+           "milestone_curves", "milestone_table", "paired_p", "runs_in_progress"]
 
 _EVAL = re.compile(r"^eval_(?P<frames>[0-9]+)frames_(?P<episodes>[0-9]+)ep_seed(?P<seed>[0-9]+)\.json$")
 
@@ -158,6 +164,69 @@ def final_table(cells: dict[tuple[str, str, str], Any]):
             _mean([r.get("total_frames") for r in cell.runs], 0),
         ])
     return (FINAL_HEADER, rows) if rows else None
+
+
+def episode_record(evaluation: dict | None) -> tuple[list[bool], list[float]] | None:
+    """``(success, start goal distance)`` per episode, in play order, of an ``eval_run`` result
+    written with ``outcomes=true`` (its ``outcomes["per_episode"]``); ``None`` for one without.
+
+    Examples:
+        >>> episode_record({"outcomes": {"per_episode": {"success": [1, 0], "goal_distance_start": [0.2, 0.3]}}})
+        ([True, False], [0.2, 0.3])
+        >>> episode_record({"success": 0.5}) is None
+        True
+    """
+    per = ((evaluation or {}).get("outcomes") or {}).get("per_episode") or {}
+    if "success" not in per or "goal_distance_start" not in per:
+        return None
+    return [bool(x) for x in per["success"]], [float(x) for x in per["goal_distance_start"]]
+
+
+def _same_starts(a: list[float], b: list[float]) -> bool:
+    return len(a) == len(b) and all(math.isclose(x, y, rel_tol=1e-6, abs_tol=1e-7) for x, y in zip(a, b))
+
+
+BETWEEN_HEADER = ["task", "heuristic", "seed", "A", "B", "A %", "B %", "both / A only / B only / neither",
+                  "McNemar p (A vs B)", "episodes"]
+
+
+def between_table(cells: dict[tuple[str, str, str], Any]):
+    """``(header, rows)``: the final actors of two labels paired on the same episodes. For every
+    task, heuristic variant and training seed, each pair of labels whose final ``eval_run`` kept
+    its per-episode outcomes (``outcomes=true``, :func:`episode_record`): the episodes each
+    solved, and the exact McNemar p of the two actors. Within a group the labels are ordered by
+    their successes (A has at least as many as B). A pair whose evaluations did not play the
+    same episodes (another evaluation seed or count: an episode starts at another goal distance)
+    has a row that says so, with no test. ``None`` when no group has two such labels.
+
+    Examples:
+        >>> class Cell: runs = []
+        >>> between_table({("FetchStack-v0", "sherpa", "superior"): Cell()}) is None
+        True
+    """
+    groups: dict[tuple[str, str, int], list[tuple[str, dict, tuple[list[bool], list[float]]]]] = defaultdict(list)
+    for (task, lab, var), cell in cells.items():
+        for run in cell.runs:
+            e = final_eval(run)
+            record = episode_record(e)
+            if record is not None:
+                groups[(task, var, int(run["seed"]))].append((lab, e, record))
+    rows = []
+    for (task, var, seed), items in sorted(groups.items()):
+        items.sort(key=lambda it: (-sum(it[2][0]), it[0]))
+        for i, (lab_a, ev_a, (win_a, start_a)) in enumerate(items):
+            for lab_b, ev_b, (win_b, start_b) in items[i + 1:]:
+                head = [task, var, str(seed), lab_a, lab_b, f"{100 * ev_a['success']:.1f}",
+                        f"{100 * ev_b['success']:.1f}"]
+                if not _same_starts(start_a, start_b):
+                    rows.append([*head, "–", "not the same episodes", f"{len(win_a)}/{len(win_b)}"])
+                    continue
+                both = sum(a and b for a, b in zip(win_a, win_b))
+                only_a = sum(a and not b for a, b in zip(win_a, win_b))
+                only_b = sum(b and not a for a, b in zip(win_a, win_b))
+                rows.append([*head, f"{both} / {only_a} / {only_b} / {len(win_a) - both - only_a - only_b}",
+                             f"{mcnemar_exact(only_a, only_b):.2g}", str(len(win_a))])
+    return (BETWEEN_HEADER, rows) if rows else None
 
 
 MILESTONE_HEADER = ["task", "label", "heuristic", "seeds", "success % (actor / heuristic)",
