@@ -34,7 +34,8 @@ def _milestones_line(r: dict, names: list[str]) -> str:
 
 
 def _outcomes_line(o: dict) -> str:
-    steps = "-" if o["mean_steps_success"] is None else f"{o['mean_steps_success']:.1f}"
+    first = o.get("mean_steps_to_success", o["mean_steps_success"])  # older results: the episode length
+    steps = "-" if first is None else f"{first:.1f}"
     return (f"mean discounted return (gamma {o['gamma']}) {o['mean_discounted_return']:.2f}, "
             f"steps to success {steps}, failures {o['failures']} ({o['near_misses']} came within "
             f"{o['near']} of the goal)")

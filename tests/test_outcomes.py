@@ -71,6 +71,9 @@ def test_evaluate_outcomes_plays_the_episodes_evaluate_success_plays():
     standing = ~out["success"]
     assert s["near_misses"] == int((out["goal_distance_start"][standing] < 0.1).sum())
     assert s["mean_steps_success"] == 20.0  # the mock does not end on success: every episode runs 20 steps
+    # ... and the step of the first success is read apart: the movers get there well before the limit
+    first = out["steps_to_success"][out["success"]].double()
+    assert s["mean_steps_to_success"] == pytest.approx(float(first.mean())) and s["mean_steps_to_success"] < 20.0
 
 
 def _ending_on_success(n: int, seed: int = 0) -> TransformedEnv:

@@ -345,6 +345,11 @@ def evaluate_outcomes(
 def summarize_outcomes(outcomes: TensorDictBase, near: float = 0.1) -> dict:
     """Plain-number summary of :func:`episode_outcomes` (for JSON and for reading).
 
+    ``mean_steps_success`` is the mean episode length of the successful episodes; where the
+    outcomes have ``steps_to_success``, ``mean_steps_to_success`` is the mean step at which those
+    episodes first succeeded (the same on panda-gym, which ends an episode on success; shorter on
+    the Fetch tasks, whose episodes run to the time limit).
+
     ``near``: a failure whose closest goal distance came under it is a *near miss* (0.1 m: twice
     the 5 cm success radius of the Fetch and Panda push and pick tasks).
 
@@ -372,7 +377,7 @@ def summarize_outcomes(outcomes: TensorDictBase, near: float = 0.1) -> dict:
         "episodes": n,
         "success": k / n,
         "mean_discounted_return": float(outcomes["discounted_return"].double().mean()),
-        "mean_steps_success": mean(outcomes["steps"], succ),
+        "mean_steps_success": mean(outcomes["steps"], succ),  # the successes' episode length
         "failures": n - k,
         "near": float(near),
         "near_misses": int((fail & (outcomes["goal_distance_min"] < near)).sum()),
@@ -381,6 +386,8 @@ def summarize_outcomes(outcomes: TensorDictBase, near: float = 0.1) -> dict:
         "failure_median_achieved_displacement": median(outcomes["achieved_displacement"], fail),
         "median_goal_distance_start": float(outcomes["goal_distance_start"].double().median()),
     }
+    if "steps_to_success" in outcomes.keys():  # where episodes go on after success (Fetch), the first success
+        out["mean_steps_to_success"] = mean(outcomes["steps_to_success"], succ)
     if "milestones" in outcomes.keys():  # the share of episodes that reached each milestone
         out["milestones_reached"] = outcomes["milestones"].double().mean(0).tolist()
     return out
