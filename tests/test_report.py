@@ -506,3 +506,26 @@ def test_between_table_pairs_two_labels_actors_episode_by_episode(tmp_path):
     write_report(tmp_path, tmp_path / "report")
     md = (tmp_path / "report/report.md").read_text()
     assert "## Final actors paired with each other on the same episodes" in md and "| 3 / 5 / 1 / 1 |" in md
+
+
+def test_speed_table_compares_the_first_success_step_on_the_episodes_both_solved(tmp_path):
+    from torchrl_sherpa.screening import speed_table
+
+    def per(success, first):
+        return {"per_episode": {"success": success, "steps_to_success": first, "goal_distance_start": [0.1] * 4}}
+
+    for seed, (actor, heur) in enumerate([
+        (per([1, 1, 0, 1], [20, 30, -1, 50]), per([1, 1, 1, 0], [40, 30, 40, -1])),  # both solved: 0 and 1
+        (per([1, 0, 1, 1], [10, -1, 60, 25]), per([1, 1, 1, 1], [40, 40, 40, 40])),  # both solved: 0, 2 and 3
+    ]):
+        _write(tmp_path, {**_summary("FetchStack-v0", "sherpa+pr", seed, [0.0, 0.5, 0.7]), "total_frames": 100})
+        (tmp_path / "FetchStack-v0/sherpa+pr/superior" / f"seed{seed}" / "eval_100frames_4ep_seed0.json").write_text(
+            json.dumps({"success": 0.75, "episodes": 4, "outcomes": actor, "heuristic": {"success": 0.75, "outcomes": heur}}))
+    _write(tmp_path, {**_summary("FetchStack-v0", "sac_her", 0, [0.0, 0.0, 0.0]), "total_frames": 100})
+    _final_eval(tmp_path / "FetchStack-v0/sac_her/superior/seed0", 100, 0.0, 1.0, 1e-9)  # counts only: no row
+    header, rows = speed_table(collect(load_summaries(tmp_path)))
+    assert [r[1] for r in rows] == ["sherpa+pr"]
+    row = dict(zip(header, rows[0]))
+    assert (row["seeds"], row["episodes both solved"]) == ("2", "5")
+    assert row["first success step, actor / heuristic"] == f"{(20 + 30 + 10 + 60 + 25) / 5:.1f} / {(40 + 30 + 120) / 5:.1f}"
+    assert row["actor sooner / same / later"] == "3 / 1 / 1"

@@ -55,7 +55,14 @@ from torchrl_sherpa.cells import (
 from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.figures import plot_curves, plot_heuristics, plot_milestones, plot_segments
 from torchrl_sherpa.metrics import norm_scores
-from torchrl_sherpa.screening import between_table, final_table, lever_table, milestone_table, runs_in_progress
+from torchrl_sherpa.screening import (
+    between_table,
+    final_table,
+    lever_table,
+    milestone_table,
+    runs_in_progress,
+    speed_table,
+)
 
 __all__ = ["Cell", "collect", "fmt", "load_summaries", "mixed_budgets", "table_i", "table_ii", "write_report"]
 
@@ -216,7 +223,7 @@ def write_report(
     for name, t in (("table_ii", table_ii(cells, variant)), ("segments", _segment_table(cells, variant)),
                     *((_variant_key(lab), _variant_table(cells, lab)) for lab in fig5_labels),
                     ("levers", lever_table(cells, variant)),
-                    ("final", final_table(cells)), ("between", between_table(cells)),
+                    ("final", final_table(cells)), ("speed", speed_table(cells)), ("between", between_table(cells)),
                     ("milestones", milestone_table(cells))):
         if t is not None:
             tables[name] = t
@@ -241,6 +248,8 @@ def write_report(
                   "final actor and heuristic on the same eval_run episodes)",
         "final": "Final actor vs its heuristic on the same episodes (every run with an `eval_run ... heuristic=true`; "
                  "exact McNemar p per seed)",
+        "speed": "How soon the episodes that the actor and its heuristic both solved were solved (the step of "
+                 "the first success, from `eval_run ... heuristic=true outcomes=true`; pooled over seeds)",
         "between": "Final actors paired with each other on the same episodes (every two labels of a task, "
                    "heuristic and seed whose `eval_run` kept per-episode outcomes, `outcomes=true`; exact McNemar p)",
         "milestones": "Where episodes stall: the share of the final evaluation's episodes in which each of the "

@@ -7,7 +7,8 @@ seed's exact McNemar p-value (:func:`paired_p`: "unpaired" where the episodes ma
 evaluation at or above 90%, the wall minutes, the CPU minutes of the training process ("–" for
 runs written before ``summary.json`` held ``cpu_time_s``) and the mean load average (how many
 processes shared the cores; the host's CPU count beside it). The same final evaluations give
-the final-actor table (each actor against its heuristic, :func:`final_table`), the actors of two
+the final-actor table (each actor against its heuristic, :func:`final_table`; how soon each
+solves the episodes both solved, :func:`speed_table`), the actors of two
 labels against each other on the same episodes (:func:`between_table`) and where episodes
 stall (:func:`milestone_table`, :func:`milestone_curves`).
 
@@ -33,7 +34,7 @@ from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.metrics import mcnemar_exact
 
 __all__ = ["between_table", "episode_record", "final_eval", "final_table", "first_reach", "lever_table",
-           "milestone_curves", "milestone_table", "paired_p", "runs_in_progress"]
+           "milestone_curves", "milestone_table", "paired_p", "runs_in_progress", "speed_table"]
 
 _EVAL = re.compile(r"^eval_(?P<frames>[0-9]+)frames_(?P<episodes>[0-9]+)ep_seed(?P<seed>[0-9]+)\.json$")
 
@@ -227,6 +228,55 @@ def between_table(cells: dict[tuple[str, str, str], Any]):
                 rows.append([*head, f"{both} / {only_a} / {only_b} / {len(win_a) - both - only_a - only_b}",
                              f"{mcnemar_exact(only_a, only_b):.2g}", str(len(win_a))])
     return (BETWEEN_HEADER, rows) if rows else None
+
+
+SPEED_HEADER = ["task", "label", "heuristic", "seeds", "episodes both solved", "first success step, actor / heuristic",
+                "actor sooner / same / later"]
+
+
+def _first_successes(outcomes: dict | None) -> list[int | None] | None:
+    """Per episode, the step of the first success of a successful episode (``None`` for a
+    failure), from ``outcomes["per_episode"]``; ``None`` when they were not kept."""
+    per = (outcomes or {}).get("per_episode") or {}
+    if "success" not in per or "steps_to_success" not in per:
+        return None
+    return [int(t) if s else None for s, t in zip(per["success"], per["steps_to_success"])]
+
+
+def speed_table(cells: dict[tuple[str, str, str], Any]):
+    """``(header, rows)``: how soon the final actor solves the episodes it and its heuristic both
+    solved, for every (task, label, heuristic) whose final ``eval_run`` kept both players'
+    per-episode outcomes (``outcomes=true``, ``heuristic=true``): the mean step of the first
+    success of each (pooled over seeds) and on how many of those episodes the actor got there
+    sooner, at the same step, or later. A success rate below the heuristic's can hide an actor
+    that is faster where it succeeds. ``None`` if no run has them.
+
+    Examples:
+        >>> class Cell: runs = []
+        >>> speed_table({("FetchStack-v0", "sherpa", "superior"): Cell()}) is None
+        True
+    """
+    rows = []
+    for (task, lab, var), cell in sorted(cells.items()):
+        pairs, seeds = [], 0
+        for run in cell.runs:
+            e = final_eval(run) or {}
+            actor, heur = _first_successes(e.get("outcomes")), _first_successes((e.get("heuristic") or {}).get("outcomes"))
+            if actor is None or heur is None or len(actor) != len(heur):
+                continue
+            seeds += 1
+            pairs += [(a, h) for a, h in zip(actor, heur) if a is not None and h is not None]
+        if not seeds:
+            continue
+        if pairs:
+            a, h = np.mean([p[0] for p in pairs]), np.mean([p[1] for p in pairs])
+            steps = f"{a:.1f} / {h:.1f}"
+            order = (f"{sum(x < y for x, y in pairs)} / {sum(x == y for x, y in pairs)} / "
+                     f"{sum(x > y for x, y in pairs)}")
+        else:
+            steps = order = "–"
+        rows.append([task, lab, var, str(seeds), str(len(pairs)), steps, order])
+    return (SPEED_HEADER, rows) if rows else None
 
 
 MILESTONE_HEADER = ["task", "label", "heuristic", "seeds", "success % (actor / heuristic)",
