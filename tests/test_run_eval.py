@@ -91,6 +91,22 @@ def test_a_heuristic_cache_replays_the_same_paired_result_without_playing_the_he
     assert key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95) != key("FetchReach-v4", "inferior", None, 0, 4, 2, 0.95)
 
 
+def test_the_heuristic_cache_key_hashes_the_evaluation_module_itself(monkeypatch):
+    # ``evaluate`` is wrapped by ``torch.no_grad()``, whose code lives in torch: the key must read
+    # the evaluation module's own file, so that a change to what an episode's outcomes hold is a miss
+    import torchrl_sherpa.evaluation as evaluation
+    import torchrl_sherpa.training.run_eval as run_eval
+
+    files = run_eval._keyed_files("FetchReach-v4", "superior", None, 0)
+    assert Path(evaluation.__file__).resolve() in {f.resolve() for f in files}
+    package = Path(evaluation.__file__).resolve().parent
+    assert all(package in f.resolve().parents for f in files), files
+    before = run_eval.heuristic_cache_key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95)
+    real = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda self: real(self) + (b"#" if self.name == "evaluation.py" else b""))
+    assert run_eval.heuristic_cache_key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95) != before
+
+
 def test_evaluate_run_refuses_to_pair_episodes_that_are_not_the_same(tiny_sweep, monkeypatch):
     import torchrl_sherpa.training.run_eval as run_eval
 

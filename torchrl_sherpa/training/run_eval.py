@@ -29,6 +29,7 @@ from torchrl.envs.utils import ExplorationType
 
 from torchrl_sherpa.checkpoint import load_checkpoint
 from torchrl_sherpa.envs import make_env, task_spec
+import torchrl_sherpa.evaluation as evaluation_module
 from torchrl_sherpa.evaluation import evaluate, milestone_checks
 from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.metrics import mcnemar_exact
@@ -121,12 +122,7 @@ def heuristic_cache_key(task: str, variant: str, source: str | None, seed: int, 
         >>> heuristic_cache_key("FetchReach-v4", "superior", None, 0, 500, 10, 0.95)[:47]
         'FetchReach-v4_superior_seed0_500ep_10envs_g0.95'
     """
-    # the heuristic's own file (a user's, or a built-in one), every file of the built-in package
-    # and the evaluation's (what an episode's outcomes hold)
-    files = [Path(inspect.getfile(type(build_heuristic(task, variant, source, seed=seed))))]
-    files += sorted(Path(inspect.getfile(build_heuristic)).parent.glob("*.py"))
-    files.append(Path(inspect.getfile(evaluate)))
-    code = b"".join(f.read_bytes() for f in files)
+    code = b"".join(f.read_bytes() for f in _keyed_files(task, variant, source, seed))
     versions = []
     for pkg in ("torchrl_sherpa", "torch", "torchrl", "gymnasium", "gymnasium-robotics", "mujoco", "panda-gym", "pybullet"):
         try:
@@ -135,6 +131,17 @@ def heuristic_cache_key(task: str, variant: str, source: str | None, seed: int, 
             pass
     digest = hashlib.sha1(code + ";".join(versions).encode()).hexdigest()[:16]
     return f"{task}_{heuristic_id(variant, source)}_seed{seed}_{episodes}ep_{num_envs}envs_g{gamma:g}_{digest}.json"
+
+
+def _keyed_files(task: str, variant: str, source: str | None, seed: int) -> list[Path]:
+    """The files whose code :func:`heuristic_cache_key` hashes: the heuristic's own file (a
+    user's, or a built-in one), every file of the built-in heuristics package, and the evaluation
+    module's (what an episode's outcomes hold; its own file, not the file of the decorator that
+    wraps :func:`~torchrl_sherpa.evaluation.evaluate`)."""
+    files = [Path(inspect.getfile(type(build_heuristic(task, variant, source, seed=seed))))]
+    files += sorted(Path(inspect.getfile(build_heuristic)).parent.glob("*.py"))
+    files.append(Path(inspect.getfile(evaluation_module)))
+    return files
 
 
 def _names(heuristic) -> list[str]:
