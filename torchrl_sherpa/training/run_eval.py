@@ -27,9 +27,9 @@ from pathlib import Path
 
 from torchrl.envs.utils import ExplorationType
 
+from torchrl_sherpa import evaluation as evaluation_module
 from torchrl_sherpa.checkpoint import load_checkpoint
 from torchrl_sherpa.envs import make_env, task_spec
-import torchrl_sherpa.evaluation as evaluation_module
 from torchrl_sherpa.evaluation import evaluate, milestone_checks
 from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.metrics import mcnemar_exact
