@@ -7,7 +7,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["auc", "max_success", "mcnemar_exact", "norm_scores", "wilson_interval"]
+__all__ = ["auc", "max_success", "mcnemar_exact", "norm_scores", "paired_counts", "wilson_interval"]
 
 
 def auc(frames: Sequence[float], success: Sequence[float], t_max: float | None = None) -> float:
@@ -107,3 +107,20 @@ def mcnemar_exact(only_a: int, only_b: int) -> float:
         return 1.0
     tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
     return min(1.0, 2.0 * tail)
+
+
+def paired_counts(wins_a: Sequence[bool], wins_b: Sequence[bool]) -> tuple[int, int, int, int]:
+    """``(both, only_a, only_b, neither)``: the episodes of a paired comparison that both
+    policies, only A, only B and neither solved (``wins_*``: per-episode success, same order).
+
+    Examples:
+        >>> paired_counts([True, True, False, False], [True, False, True, False])
+        (1, 1, 1, 1)
+    """
+    if len(wins_a) != len(wins_b):
+        raise ValueError(f"paired_counts: {len(wins_a)} and {len(wins_b)} episodes; a pair needs the same episodes.")
+    pairs = [(bool(a), bool(b)) for a, b in zip(wins_a, wins_b)]
+    both = sum(a and b for a, b in pairs)
+    only_a = sum(a and not b for a, b in pairs)
+    only_b = sum(b and not a for a, b in pairs)
+    return both, only_a, only_b, len(pairs) - both - only_a - only_b

@@ -31,7 +31,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from torchrl_sherpa.envs import TASKS
-from torchrl_sherpa.metrics import mcnemar_exact
+from torchrl_sherpa.metrics import mcnemar_exact, paired_counts
 
 __all__ = ["between_table", "episode_record", "final_eval", "final_table", "first_reach", "lever_table",
            "milestone_curves", "milestone_table", "paired_p", "runs_in_progress", "speed_table"]
@@ -222,10 +222,8 @@ def between_table(cells: dict[tuple[str, str, str], Any]):
                 if not _same_starts(start_a, start_b):
                     rows.append([*head, "–", "not the same episodes", f"{len(win_a)}/{len(win_b)}"])
                     continue
-                both = sum(a and b for a, b in zip(win_a, win_b))
-                only_a = sum(a and not b for a, b in zip(win_a, win_b))
-                only_b = sum(b and not a for a, b in zip(win_a, win_b))
-                rows.append([*head, f"{both} / {only_a} / {only_b} / {len(win_a) - both - only_a - only_b}",
+                both, only_a, only_b, neither = paired_counts(win_a, win_b)
+                rows.append([*head, f"{both} / {only_a} / {only_b} / {neither}",
                              f"{mcnemar_exact(only_a, only_b):.2g}", str(len(win_a))])
     return (BETWEEN_HEADER, rows) if rows else None
 

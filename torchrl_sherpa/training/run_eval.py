@@ -32,7 +32,7 @@ from torchrl_sherpa.checkpoint import load_checkpoint
 from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.evaluation import evaluate, milestone_checks
 from torchrl_sherpa.heuristics import build_heuristic
-from torchrl_sherpa.metrics import mcnemar_exact
+from torchrl_sherpa.metrics import mcnemar_exact, paired_counts
 from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.methods import get_method, make_actor_and_losses
 from torchrl_sherpa.training.rundir import RunDir
@@ -262,11 +262,7 @@ def evaluate_run(
         if not outcomes:
             del h["outcomes"]
         result["heuristic"] = h
-        pairs = list(zip(a_wins, h_wins))
-        paired = {
-            "both": sum(a and b for a, b in pairs), "actor_only": sum(a and not b for a, b in pairs),
-            "heuristic_only": sum(b and not a for a, b in pairs), "neither": sum(not a and not b for a, b in pairs),
-        }
+        paired = dict(zip(("both", "actor_only", "heuristic_only", "neither"), paired_counts(a_wins, h_wins)))
         paired["mcnemar_p"] = mcnemar_exact(paired["actor_only"], paired["heuristic_only"])
         paired["same_episodes"] = True  # checked above: the report trusts no older Panda pairs
         result["paired"] = paired
