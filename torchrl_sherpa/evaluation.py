@@ -20,6 +20,7 @@ __all__ = [
     "episode_successes",
     "evaluate_outcomes",
     "evaluate_success",
+    "first_other_episode",
     "milestone_checks",
     "summarize_outcomes",
 ]
@@ -340,6 +341,23 @@ def evaluate_outcomes(
 ) -> TensorDict:
     """The per-episode outcomes of :func:`evaluate` at ``gamma`` (``[episodes]``, round after round)."""
     return evaluate(env, policy, num_episodes, max_steps, exploration, gamma).outcomes
+
+
+def first_other_episode(starts_a: list[float], starts_b: list[float]) -> int | None:
+    """The index of the first episode that two evaluations did not start alike (their
+    ``goal_distance_start``), ``None`` when every episode did: the condition for pairing their
+    outcomes episode by episode. With different counts, the first unmatched index.
+
+    Examples:
+        >>> first_other_episode([0.1, 0.2], [0.1, 0.2]), first_other_episode([0.1, 0.2], [0.1, 0.3])
+        (None, 1)
+        >>> first_other_episode([0.1, 0.2], [0.1])
+        1
+    """
+    for i, (a, b) in enumerate(zip(starts_a, starts_b)):
+        if not math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-7):
+            return i
+    return None if len(starts_a) == len(starts_b) else min(len(starts_a), len(starts_b))
 
 
 def summarize_outcomes(outcomes: TensorDictBase, near: float = 0.1) -> dict:

@@ -22,7 +22,6 @@ Examples:
 from __future__ import annotations
 
 import json
-import math
 import re
 from collections import defaultdict
 from pathlib import Path
@@ -31,6 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from torchrl_sherpa.envs import TASKS
+from torchrl_sherpa.evaluation import first_other_episode
 from torchrl_sherpa.metrics import mcnemar_exact, paired_counts
 
 __all__ = ["between_table", "episode_record", "final_eval", "final_table", "first_reach", "lever_table",
@@ -183,10 +183,6 @@ def episode_record(evaluation: dict | None) -> tuple[list[bool], list[float]] | 
     return [bool(x) for x in per["success"]], [float(x) for x in per["goal_distance_start"]]
 
 
-def _same_starts(a: list[float], b: list[float]) -> bool:
-    return len(a) == len(b) and all(math.isclose(x, y, rel_tol=1e-6, abs_tol=1e-7) for x, y in zip(a, b))
-
-
 BETWEEN_HEADER = ["task", "heuristic", "seed", "A", "B", "A %", "B %", "both / A only / B only / neither",
                   "McNemar p (A vs B)", "episodes"]
 
@@ -219,7 +215,7 @@ def between_table(cells: dict[tuple[str, str, str], Any]):
             for lab_b, ev_b, (win_b, start_b) in items[i + 1:]:
                 head = [task, var, str(seed), lab_a, lab_b, f"{100 * ev_a['success']:.1f}",
                         f"{100 * ev_b['success']:.1f}"]
-                if not _same_starts(start_a, start_b):
+                if first_other_episode(start_a, start_b) is not None:
                     rows.append([*head, "–", "not the same episodes", f"{len(win_a)}/{len(win_b)}"])
                     continue
                 both, only_a, only_b, neither = paired_counts(win_a, win_b)

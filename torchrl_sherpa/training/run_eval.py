@@ -30,7 +30,7 @@ from torchrl.envs.utils import ExplorationType
 from torchrl_sherpa import evaluation as evaluation_module
 from torchrl_sherpa.checkpoint import load_checkpoint
 from torchrl_sherpa.envs import make_env, task_spec
-from torchrl_sherpa.evaluation import evaluate, milestone_checks
+from torchrl_sherpa.evaluation import evaluate, first_other_episode, milestone_checks
 from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.metrics import mcnemar_exact, paired_counts
 from torchrl_sherpa.training.labels import config_label, heuristic_id
@@ -184,11 +184,11 @@ def _check_same_episodes(actor_starts: list[float], heuristic_starts: list[float
     if len(actor_starts) != len(heuristic_starts):
         raise RuntimeError(f"{task}: the actor played {len(actor_starts)} episodes and the heuristic "
                            f"{len(heuristic_starts)}; they cannot be paired.")
-    for i, (a, h) in enumerate(zip(actor_starts, heuristic_starts)):
-        if not math.isclose(a, h, rel_tol=1e-6, abs_tol=1e-7):
-            raise RuntimeError(f"{task}: episode {i} is not the same for the actor and the heuristic (start goal "
-                               f"distance {a:.6g} vs {h:.6g}), so their outcomes cannot be paired; the evaluation "
-                               "env must reset each env once a round whatever the policy does.")
+    i = first_other_episode(actor_starts, heuristic_starts)
+    if i is not None:
+        raise RuntimeError(f"{task}: episode {i} is not the same for the actor and the heuristic (start goal "
+                           f"distance {actor_starts[i]:.6g} vs {heuristic_starts[i]:.6g}), so their outcomes cannot "
+                           "be paired; the evaluation env must reset each env once a round whatever the policy does.")
 
 
 def evaluate_run(
