@@ -348,6 +348,18 @@ def test_the_cheaper_update_presets_change_one_field_each():
     assert changed("running_norm") == {"network.obs_norm_running": True}
 
 
+def test_soft_target_preset_is_half_utd_with_the_baselines_target_update():
+    """``soft_target_half_utd`` ablates §V's hard copy every 128 steps: Polyak τ = 0.05 each step."""
+    from torchrl_sherpa.training.rundir import config_changes
+
+    paper = make_config([])
+    assert paper.optim.target_update == "auto" and paper.optim.hard_update_interval == 128
+    changed = {k: new for k, (_, new) in config_changes(paper, make_config(["+preset=soft_target_half_utd"])).items()
+               if k != "preset"}
+    assert changed == {"optim.target_update": "soft", "optim.utd_ratio": 0.5}
+    assert paper.optim.tau == 0.05  # the soft step the HER baselines use
+
+
 # -- end to end ------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("overrides", [

@@ -334,6 +334,9 @@ def test_target_update_auto_is_hard_for_sherpa_and_soft_for_her(tmp_path):
     assert isinstance(build_run(cfg_with(*TINY), tmp_path / "a").target_updater, HardUpdate)
     upd = build_run(cfg_with(*TINY, "method=sac_her"), tmp_path / "b").target_updater
     assert isinstance(upd, SoftUpdate)
+    # the §V ablation (+preset=soft_target_half_utd): sherpa with the HER baselines' soft step
+    upd = build_run(cfg_with(*TINY, "optim.target_update=soft"), tmp_path / "c").target_updater
+    assert isinstance(upd, SoftUpdate) and upd.eps == pytest.approx(1 - 0.05)
 
 
 def test_her_run_resumes_with_its_buffer(tmp_path):
