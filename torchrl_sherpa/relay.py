@@ -298,7 +298,8 @@ class RelayPolicy(_MixingPolicy):
         switch_horizon: draw the switch points from ``[1, h-1]`` with ``h = switch_horizon``
             instead of ``[1, l-1]`` (``None``, the paper). A departure from the paper for tasks
             whose episodes end at success long before ``l``: with ``h`` near the heuristic's
-            steps to success, every heuristic-first episode hands over before it ends.
+            steps to success, far more heuristic-first episodes hand over before they end
+            (those where the heuristic succeeds before ``t_s`` still do not).
         generator: a :class:`torch.Generator` for the draws (seed it, or call :meth:`seed`);
             ``None``: the process's global RNG (seeded per worker by TorchRL's collectors).
         action_key, source_key, is_init_key, step_count_key: tensordict keys.

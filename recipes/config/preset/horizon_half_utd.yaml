@@ -4,7 +4,8 @@
 # per two env steps, so that it pairs with the long-horizon sherpa@half_utd runs
 # (docs/results/long_horizon/). On PandaStack-v3, whose episodes end at success, 62% of the
 # heuristic-first episodes that succeed never hand over to the actor with U(1, 99) (its median
-# is 41 steps); this asks whether handing over in all of them lets SHERPA learn the stack.
+# is 41 steps; with the measured h = 46, 24%); this asks whether handing over in most of them lets
+# SHERPA learn the stack.
 preset: horizon_half_utd
 relay:
   switch_horizon: auto
