@@ -84,6 +84,40 @@ def test_switch_horizon_out_of_range_is_refused(h):
         RelayPolicy(ConstantPolicy(1.0), ConstantPolicy(-1.0), 2, max_episode_steps=50, switch_horizon=h)
 
 
+def test_the_switch_horizon_travels_with_the_relays_state_dict():
+    relay = RelayPolicy(ConstantPolicy(1.0), ConstantPolicy(-1.0), 2, max_episode_steps=50, switch_horizon=10)
+    fresh = RelayPolicy(ConstantPolicy(1.0), ConstantPolicy(-1.0), 2, max_episode_steps=50, switch_horizon=30)
+    fresh.load_state_dict(relay.state_dict())
+    assert fresh.switch_horizon == 10
+    paper = RelayPolicy(ConstantPolicy(1.0), ConstantPolicy(-1.0), 2, max_episode_steps=50)
+    fresh.load_state_dict(paper.state_dict())
+    assert fresh.switch_horizon is None  # the paper's U(1, l-1)
+
+
+def test_a_resumed_auto_horizon_run_keeps_the_horizon_it_trained_with(tmp_path, monkeypatch):
+    """Session 37's bug: a resume measured the horizon again, on a training env in another state
+    (46 at the start, 40 at the resume of a PandaStack run), and went on with the new value."""
+    import torchrl_sherpa.training.methods as methods
+    from torchrl_sherpa.checkpoint import list_checkpoints
+    from torchrl_sherpa.training import build_run, restore_run
+
+    cfg = make_config([*TINY, "relay.switch_horizon=auto", "relay.horizon_episodes=2", "logger.backend=none"])
+    train(cfg, tmp_path)
+    ckpt = list_checkpoints(tmp_path / "checkpoints")[0]
+    run = build_run(cfg, tmp_path / "again")
+    h = run.extras["parts"].policy.switch_horizon
+    assert isinstance(h, int) and 2 <= h < 50
+    # the measurement is its own: the same at a resume, whose training env starts elsewhere
+    resumed = build_run(cfg, tmp_path / "resumed", start_frames=100)
+    assert resumed.extras["parts"].policy.switch_horizon == h
+    # and were it to differ, the checkpoint's horizon wins
+    monkeypatch.setattr(methods, "measure_switch_horizon", lambda *a, **k: h + 1)
+    other = build_run(cfg, tmp_path / "other", start_frames=100)
+    assert other.extras["parts"].policy.switch_horizon == h + 1
+    restore_run(other, ckpt)
+    assert other.extras["parts"].policy.switch_horizon == h
+
+
 def test_auto_switch_horizon_is_the_heuristics_median_steps_to_success():
     env = make_env("FetchReach-v4", num_envs=2, seed=0)
     h = measure_switch_horizon(env, make_heuristic("FetchReach-v4"), 4, 50, 2)

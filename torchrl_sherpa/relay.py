@@ -28,6 +28,7 @@ makes the collector fall back to that one call, as for any TorchRL policy.
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 from typing import Callable
@@ -48,6 +49,8 @@ __all__ = [
     "draw_switch_points",
     "HeuristicOutputError",
 ]
+
+log = logging.getLogger(__name__)
 
 #: Value of ``"relay_source"`` for a step taken by the learned actor.
 ACTOR = 0
@@ -370,6 +373,19 @@ class RelayPolicy(_MixingPolicy):
         )
         if step_count_key not in self.in_keys:
             self.in_keys = [*self.in_keys, step_count_key]
+
+    # the switch horizon travels with the state dict: a resumed run keeps the horizon it trained
+    # with (``relay.switch_horizon=auto`` measures it once, at the run's start)
+    def get_extra_state(self):
+        return {**super().get_extra_state(), "switch_horizon": self.switch_horizon}
+
+    def set_extra_state(self, state) -> None:
+        super().set_extra_state(state)
+        if state and "switch_horizon" in state:
+            h = None if state["switch_horizon"] is None else int(state["switch_horizon"])
+            if h != self.switch_horizon:
+                log.info("RelayPolicy: switch_horizon %s from the state dict (was %s)", h, self.switch_horizon)
+            self.switch_horizon = h
 
     def _state_specs(self) -> Composite:
         n = max(self.num_segments - 1, 1)
