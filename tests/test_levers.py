@@ -102,11 +102,11 @@ def test_a_resumed_auto_horizon_run_keeps_the_horizon_it_trained_with(tmp_path, 
     from torchrl_sherpa.training import build_run, restore_run
 
     cfg = make_config([*TINY, "relay.switch_horizon=auto", "relay.horizon_episodes=2", "logger.backend=none"])
-    train(cfg, tmp_path)
+    summary = train(cfg, tmp_path)
     ckpt = list_checkpoints(tmp_path / "checkpoints")[0]
     run = build_run(cfg, tmp_path / "again")
     h = run.extras["parts"].policy.switch_horizon
-    assert isinstance(h, int) and 2 <= h < 50
+    assert isinstance(h, int) and 2 <= h < 50 and summary["switch_horizon"] == h  # the summary names it
     # the measurement is its own: the same at a resume, whose training env starts elsewhere
     resumed = build_run(cfg, tmp_path / "resumed", start_frames=100)
     assert resumed.extras["parts"].policy.switch_horizon == h

@@ -43,6 +43,9 @@ class RunSummary:
     total_frames: int = 0
     heuristic_source: str | None = None
     num_segments: int | None = None
+    #: the relay's switch horizon h (``relay.switch_horizon``, as measured when ``auto``); ``None``:
+    #: the paper's U(1, l-1), a method without a relay, or a run older than the field
+    switch_horizon: int | None = None
     phase_reward: bool = False
     stopped_at_success: int | None = None
     heuristic_success: float | None = None

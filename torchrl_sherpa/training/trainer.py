@@ -365,6 +365,7 @@ def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) ->
         [f for f, _ in curve], [s for _, s in curve], **_identity(cfg), total_frames=int(run.trainer.collected_frames),
         t_max=max(int(cfg.collector.total_frames), int(run.trainer.collected_frames)),  # eq. 12: the budget
         num_segments=cfg.relay.num_segments, phase_reward=bool(cfg.phase_reward), stopped_at_success=run.eval_hook.stopped_at,
+        switch_horizon=getattr(run.extras["parts"].policy, "switch_horizon", None),
         heuristic_success=None if heuristic_success is None else 100.0 * heuristic_success,
         norm_frames=run.extras["norm_frames"], resumed_from=None if ckpt_path is None else str(ckpt_path),
         updates=run.stepper.updates, skipped_updates=run.stepper.skipped, buffer_sizes=run.replay.sizes(),
