@@ -254,6 +254,22 @@ def test_training_metrics_are_logged(tmp_path):
     assert all(-50.0 <= r <= 0.0 for r in returns)  # FetchReach: -1 per step not at the goal, 50 steps
 
 
+def test_a_resumed_runs_first_update_rate_counts_only_its_own_updates():
+    from types import SimpleNamespace
+
+    from torchrl_sherpa.training.observers import TrainMetrics
+
+    ops = {}
+    trainer = SimpleNamespace(register_op=lambda name, op: ops.setdefault(name, []).append(op))
+    stepper = SimpleNamespace(updates=0)  # as build_run makes it, before the restore
+    metrics = TrainMetrics(None, stepper, None, 100)
+    metrics.register(trainer)
+    stepper.updates = 5000  # restore_run: the updates before the resume
+    for op in ops["setup"]:  # Trainer.train() starts
+        op()
+    assert metrics.updates0 == 5000
+
+
 def test_wandb_runs_are_grouped_tagged_and_named_per_label_heuristic_and_seed(tmp_path):
     names = set()
     for overrides in ([], ["relay.num_segments=5"], ["heuristic.variant=inferior"], ["seed=1"]):

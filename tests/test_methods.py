@@ -138,6 +138,22 @@ def test_rlingua_schedule_decays_linearly_with_collected_frames(tmp_path):
     assert "frames" in run.policy.state_dict()["_extra_state"]
 
 
+def test_an_extended_rlingua_run_keeps_the_schedule_it_trained_with(tmp_path):
+    """The decay length is built from collector.total_frames, which a resume may raise: the
+    checkpoint's schedule wins, so a run that finished at p = 0 does not start a new decay."""
+    cfg = cfg_with(*TINY, "method=rlingua", "rlingua.decay_fraction=0.5")  # 1 -> 0 over 100 frames
+    run = build_run(cfg, tmp_path)
+    run.trainer.train()
+    longer = build_run(cfg_with(*TINY, "method=rlingua", "rlingua.decay_fraction=0.5", "collector.total_frames=1000"),
+                       tmp_path / "longer", start_frames=200)
+    assert longer.policy.prob == LinearDecay(1.0, 0.0, 500)
+    longer.policy.load_state_dict(run.policy.state_dict())
+    assert longer.policy.prob == LinearDecay(1.0, 0.0, 100) and longer.policy.current_prob() == 0.0
+    herpa = StepwiseInjectionPolicy(run.policy.actor, run.policy.heuristic, prob=0.3)
+    herpa.load_state_dict(StepwiseInjectionPolicy(run.policy.actor, run.policy.heuristic, prob=0.2).state_dict())
+    assert herpa.prob == 0.2
+
+
 def _imitation_setup(actor_factory=make_sac_actor):
     env = make_env("FetchReach-v4", seed=0)
     torch.manual_seed(0)

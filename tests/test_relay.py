@@ -297,3 +297,28 @@ def test_the_package_actor_and_heuristics_declare_complete_specs():
         assert spec[key].is_in(td[key]), key
     # the heuristic's phase index covers [-1, K-1]
     assert h.spec["heuristic_phase"].space.high.item() == h.num_conditions - 1
+
+
+def test_the_relays_counter_lives_on_its_actors_device():
+    """Else a collector on the actor's device runs a copy of the relay (TorchRL copies a policy
+    with a tensor off its device), whose generator and counters the trainer never sees."""
+    actor = SafeModule(torch.nn.Linear(3, 2, device="meta"), in_keys=["observation"], out_keys=["action"])
+    relay = RelayPolicy(actor, ConstantPolicy(-1.0), 2, max_episode_steps=L)
+    assert relay.nonfinite_steps.device.type == "meta"
+    assert make_relay(2, seed=0).nonfinite_steps.device.type == "cpu"
+
+
+def test_make_collector_refuses_to_run_a_copy_of_the_policy(monkeypatch):
+    import copy
+
+    from torchrl_sherpa.training.collection import make_collector
+
+    relay = make_relay(2, seed=0)
+    env = make_mock_env((2,), max_steps=L)
+    col = make_collector(env, relay, 2 * L, 4 * L)
+    assert col.policy is relay  # the trainer's relay collects: its draws and checks are the run's
+    col.shutdown()
+    monkeypatch.setattr(Collector, "_get_policy_and_device",
+                        lambda self, policy=None, **kw: (copy.deepcopy(policy), None))
+    with pytest.raises(RuntimeError, match="copy of the policy RelayPolicy"):
+        make_collector(make_mock_env((2,), max_steps=L), relay, 2 * L, 4 * L)

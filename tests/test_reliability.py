@@ -181,3 +181,36 @@ def test_resumed_run_evaluates_on_the_same_frames(tmp_path):
     shutil.copytree(first[0], part / "checkpoints" / first[0].name)
     resumed = train(cfg_with(*LONG[:-1], "collector.total_frames=400", f"resume={part}"), part)
     assert resumed["eval_curve"]["frames"] == full["eval_curve"]["frames"] == [0, 200, 400]
+    # the time spent evaluating and checkpointing is summed over the legs, as the wall time
+    saved = load_checkpoint(first[0])
+    assert resumed["eval_time_s"] > saved["parts"]["eval"]["seconds"] > 0
+    assert resumed["checkpoint_time_s"] > saved["checkpoint_time_s"] > 0
+
+
+def test_an_in_run_evaluation_plays_the_same_episodes_after_a_resume(monkeypatch):
+    """A resume builds a fresh eval env: unseeded, its evaluation at frame F would play the
+    episodes of frame 0; seeded from (seed, F), it plays those the uninterrupted run plays."""
+    from types import SimpleNamespace
+
+    from torchrl_sherpa.envs import make_env
+    import torchrl_sherpa.training.hooks as hooks
+
+    goals = []
+
+    def record(env, *args, **kwargs):  # the first goals each evaluation meets
+        goals.append(env.reset()["desired_goal"].clone())
+        return SimpleNamespace(success=0.0, milestones_reached=None)
+
+    monkeypatch.setattr(hooks, "evaluate", record)
+
+    def hook(seed):
+        return hooks.EvalHook(make_env("FetchReach-v4", num_envs=2, seed=10_000), None, 100, 2, 50, seed=seed)
+
+    for seed, same in ((10_000, True), (None, False)):
+        goals.clear()
+        uninterrupted = hook(seed)
+        uninterrupted.evaluate(0)
+        uninterrupted.evaluate(100)
+        hook(seed).evaluate(100)  # the resumed run's first evaluation, on a fresh env
+        assert torch.equal(goals[1], goals[2]) is same
+        assert not torch.equal(goals[0], goals[1])

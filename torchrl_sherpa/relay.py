@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 import torch
@@ -126,8 +126,10 @@ class _MixingPolicy(TensorDictModuleBase):
         self.in_keys = in_keys
         self.out_keys = out_keys
         # steps on which the heuristic acted with a non-finite action: counted on the device,
-        # without a host sync per step; :meth:`check_finite` reads it (at a batch boundary)
-        self.register_buffer("nonfinite_steps", torch.zeros((), dtype=torch.int64), persistent=False)
+        # without a host sync per step; :meth:`check_finite` reads it (at a batch boundary). On
+        # the actor's device, so that a collector on that device runs this module, not a copy
+        device = next((p.device for p in actor.parameters()), torch.device("cpu"))
+        self.register_buffer("nonfinite_steps", torch.zeros((), dtype=torch.int64, device=device), persistent=False)
 
     def check_finite(self) -> None:
         """Raises :class:`HeuristicOutputError` naming the heuristic if it acted with a NaN/inf
@@ -490,13 +492,24 @@ class StepwiseInjectionPolicy(_MixingPolicy):
         """Advances the schedule by ``frames`` collected frames (call once per collected batch)."""
         self.frames += int(frames)
 
+    # the schedule travels with the state dict too: a run extended past its budget
+    # (``collector.total_frames``, from which RLingua's decay length is built) keeps the
+    # schedule it trained with instead of starting a new decay
     def get_extra_state(self):
-        return {**super().get_extra_state(), "frames": self.frames}
+        prob = self.prob if not callable(self.prob) else asdict(self.prob) if isinstance(self.prob, LinearDecay) else None
+        return {**super().get_extra_state(), "frames": self.frames, "prob": prob}
 
     def set_extra_state(self, state) -> None:
         super().set_extra_state(state)
         if state and "frames" in state:
             self.frames = int(state["frames"])
+        saved = (state or {}).get("prob")
+        if saved is None:  # an older checkpoint, or a schedule of the user's own (not saved)
+            return
+        prob = LinearDecay(**saved) if isinstance(saved, dict) else float(saved)
+        if prob != self.prob:
+            log.info("StepwiseInjectionPolicy: injection schedule %s from the state dict (was %s)", prob, self.prob)
+        self.prob = prob
 
     def _source(self, tensordict: TensorDictBase, batch_shape: torch.Size) -> torch.Tensor:
         self._is_init(tensordict)  # same contract as the relay: an InitTracker'd env

@@ -83,7 +83,17 @@ def make_collector(
                   storing_device="cpu", init_random_frames=init_random_frames,
                   auto_register_policy_transforms=True, trust_policy=True)
     if create_env_fn is None:
-        return Collector(env, policy, **common)
+        collector = Collector(env, policy, **common)
+        # TorchRL runs a copy of a policy with a tensor off the collector's device: a copy whose
+        # generator, schedule and counters the trainer would neither step, check nor save
+        if isinstance(policy, torch.nn.Module) and collector.policy is not policy:
+            off = sorted({str(t.device) for t in [*policy.parameters(), *policy.buffers()]} - {str(torch.device(device))})
+            raise RuntimeError(
+                f"The collector would run a copy of the policy {type(policy).__name__}: some of its tensors are on "
+                f"{', '.join(off) or 'another device'}, not on device={str(device)!r}. Move the policy (its actor "
+                "and heuristic) to that device first."
+            )
+        return collector
     # atomic: the worker keeps its own copy of the weights and takes the learner's only at
     # update_policy_weights_() (every batch), never a mix of two versions within a step
     collector = AsyncCollector(create_env_fn, policy, update_at_each_batch=True,

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
@@ -27,6 +28,7 @@ from torchrl_sherpa.training.evaluation import evaluate, milestone_checks
 
 __all__ = [
     "CheckpointHook", "EvalHook", "GuardedOptimizationStepper", "HeuristicCheck", "NonFiniteLossError", "ScheduleStep",
+    "eval_seed",
 ]
 
 log = logging.getLogger(__name__)
@@ -170,6 +172,18 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         self.updates = int(state_dict.get("updates", 0))
 
 
+def eval_seed(seed: int, frames: int) -> int:
+    """The env seed of the in-run evaluation at ``frames``: a function of ``(seed, frames)`` alone
+    (NumPy's ``SeedSequence``, so nearby frame counts give unrelated seeds, none of the plain
+    ``seed + k`` the training envs use).
+
+    Examples:
+        >>> eval_seed(10_000, 2500) == eval_seed(10_000, 2500) != eval_seed(10_000, 5000)
+        True
+    """
+    return int(np.random.SeedSequence([int(seed), int(frames)]).generate_state(1)[0])
+
+
 class EvalHook:
     """Evaluates the actor alone, deterministically, every ``every_frames`` collected frames.
 
@@ -179,12 +193,14 @@ class EvalHook:
     of the actor's episodes in which each of its milestone conditions held.
     With ``stop_at`` set, the first evaluation whose success is ``>= stop_at`` asks the Trainer to
     stop (``Trainer.request_stop``) and records its frame count in ``stopped_at``. Plays through
-    :func:`~torchrl_sherpa.training.evaluation.evaluate`.
+    :func:`~torchrl_sherpa.training.evaluation.evaluate`. With ``seed``, the env is re-seeded
+    before each evaluation from ``(seed, frames)`` (:func:`eval_seed`), so the evaluation at a
+    frame count plays the same episodes whether or not the run was resumed before it.
 
     Examples:
         >>> hook = EvalHook(env=None, actor=None, every_frames=500, episodes=20, max_steps=50, stop_at=0.9)
         >>> hook.state_dict()
-        {'curve': [], 'next_eval': 0, 'stopped_at': None, 'loads': []}
+        {'curve': [], 'next_eval': 0, 'stopped_at': None, 'loads': [], 'seconds': 0.0}
     """
 
     def __init__(
@@ -197,6 +213,7 @@ class EvalHook:
         logger=None,
         stop_at: float | None = None,
         milestones=None,
+        seed: int | None = None,
     ) -> None:
         if every_frames < 1 or episodes < 1:
             raise ValueError("eval.every_frames and eval.episodes must be >= 1.")
@@ -216,9 +233,12 @@ class EvalHook:
         self.stopped_at: int | None = None  # frames of the evaluation that reached stop_at
         self.loads: list[float] = []  # the 1-minute load average at each evaluation
         self.milestones = milestone_checks(milestones)
+        self.seed = None if seed is None else int(seed)
 
     def evaluate(self, frames: int) -> float:
         t0 = time.perf_counter()
+        if self.seed is not None:
+            self.env.set_seed(eval_seed(self.seed, frames))
         played = evaluate(self.env, self.actor, self.episodes, self.max_steps, ExplorationType.DETERMINISTIC,
                           milestones=self.milestones)
         success = played.success
@@ -263,13 +283,14 @@ class EvalHook:
 
     def state_dict(self) -> dict[str, Any]:
         return {"curve": list(self.curve), "next_eval": self.next_eval, "stopped_at": self.stopped_at,
-                "loads": list(self.loads)}
+                "loads": list(self.loads), "seconds": self.seconds}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.curve = [tuple(x) for x in state["curve"]]
         self.next_eval = int(state["next_eval"])
         self.stopped_at = state.get("stopped_at")
         self.loads = list(state.get("loads", []))
+        self.seconds = float(state.get("seconds", 0.0))  # summed over a resumed run's legs
 
 
 class HeuristicCheck:

@@ -231,15 +231,31 @@ def split_extra_keys(cfg: DictConfig) -> list:
     return ([MC_RETURN_KEY] if cfg.value.mc_bound != "off" else []) + (["steps_to_next_obs"] if cfg.value.n_step > 1 else []) + bc
 
 
-def measure_switch_horizon(env: EnvBase, heuristic, episodes: int, max_steps: int, num_segments: int) -> int:
+#: ``relay.switch_horizon=auto`` measures on an env of the task seeded ``seed + HORIZON_SEED_OFFSET``
+HORIZON_SEED_OFFSET = 20_000
+
+
+def measure_switch_horizon(env: EnvBase | DictConfig, heuristic, episodes: int, max_steps: int,
+                           num_segments: int) -> int:
     """``relay.switch_horizon=auto``: the heuristic's median steps to success over ``episodes``
     episodes of ``env`` (its failures count as ``max_steps``), clipped to ``[max(2, n), max_steps]``.
+
+    ``env`` may be a run's config: then the episodes are played on an env of its own (the task's,
+    seeded ``seed + HORIZON_SEED_OFFSET``), so a fresh start and a resume, whose training env is
+    in another state, measure the same (a checkpoint keeps the value too).
 
     Raises:
         ValueError: when the heuristic succeeds in none of them (there is no handover point to aim at).
     """
+    from torchrl_sherpa.envs import make_env
     from torchrl_sherpa.evaluation import evaluate
 
+    if isinstance(env, DictConfig):
+        own = make_env(env.env.task, num_envs=1, seed=int(env.seed) + HORIZON_SEED_OFFSET, device="cpu")
+        try:
+            return measure_switch_horizon(own, heuristic, episodes, max_steps, num_segments)
+        finally:
+            own.close()
     ev = evaluate(env, heuristic, episodes, max_steps, ExplorationType.RANDOM)
     steps = ev.outcomes["steps_to_success"].tolist()
     if all(s < 0 for s in steps):

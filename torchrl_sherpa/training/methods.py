@@ -40,7 +40,7 @@ from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule
 
-from torchrl_sherpa.envs import make_env, task_spec
+from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.her import HERReplay
 from torchrl_sherpa.objectives import ImitationRegularizedLoss
 from torchrl_sherpa.relay import LinearDecay, RelayPolicy, StepwiseInjectionPolicy
@@ -54,10 +54,6 @@ __all__ = [
     "METHODS", "BuildContext", "LinearDecay", "Method", "MethodParts", "build_method", "get_method",
     "make_actor_and_losses", "method_names", "register_method", "unregister_method",
 ]
-
-
-#: ``relay.switch_horizon=auto`` measures on an env seeded ``seed + HORIZON_SEED_OFFSET``
-HORIZON_SEED_OFFSET = 20_000
 
 
 @dataclass
@@ -116,13 +112,7 @@ def relay_policy(ctx: BuildContext, actor, explore):
     r = ctx.cfg.relay
     horizon = r.switch_horizon
     if horizon == "auto":
-        # on an env of its own, seeded from the run's seed: the same value at a fresh start and
-        # at a resume (whose training env is in another state); a checkpoint also keeps it
-        env = make_env(ctx.cfg.env.task, num_envs=1, seed=int(ctx.cfg.seed) + HORIZON_SEED_OFFSET, device="cpu")
-        try:
-            horizon = measure_switch_horizon(env, ctx.heuristic, r.horizon_episodes, ctx.max_steps, r.num_segments)
-        finally:
-            env.close()
+        horizon = measure_switch_horizon(ctx.cfg, ctx.heuristic, r.horizon_episodes, ctx.max_steps, r.num_segments)
     return RelayPolicy(explore, ctx.heuristic, num_segments=r.num_segments, max_episode_steps=ctx.max_steps,
                        switch_horizon=horizon, generator=ctx.generator)
 

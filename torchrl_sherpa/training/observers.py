@@ -113,6 +113,9 @@ class TrainMetrics:
 
     def register(self, trainer: Trainer) -> None:
         self.trainer = trainer
+        # the first window opens when training starts: after a resume's restore, so its update
+        # count (and clock) are the resumed run's, not the freshly built stepper's 0
+        trainer.register_op("setup", self._reset_window)
         trainer.register_op("pre_steps_log", self)
 
     def __call__(self, batch: TensorDictBase) -> None:

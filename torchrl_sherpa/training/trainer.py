@@ -183,7 +183,7 @@ def build_run(
     # once per gradient step (the Trainer's TargetNetUpdaterHook would step once per batch)
     trainer.register_op("post_optim", target_updater.step)
     eval_hook = EvalHook(eval_env, parts.actor, cfg.eval.every_frames, cfg.eval.episodes, max_steps, logger,
-                         stop_at=cfg.eval.stop_at_success, milestones=heuristic)
+                         stop_at=cfg.eval.stop_at_success, milestones=heuristic, seed=seed + 10_000)
     eval_hook.register(trainer)
     if logger is not None:
         TrainMetrics(logger, stepper, parts.replay, cfg.logger.log_interval).register(trainer)
@@ -338,6 +338,8 @@ def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) ->
     run.state.meta.update(norm_frames=run.extras["norm_frames"], wandb_id=_wandb_id(run.logger),
                           wall_time_s=lambda: before + time.perf_counter() - t0, cpu_time_s=cpu)
     ckpt = CheckpointHook(run, cfg.checkpoint.every_frames, cfg.checkpoint.keep)
+    ckpt.seconds = float(head.get("checkpoint_time_s", 0.0))  # summed over the legs, as the wall time
+    run.state.meta.update(checkpoint_time_s=lambda: ckpt.seconds)
     run.trainer.register_op("post_steps_log", ckpt)  # after the EvalHook (see CheckpointHook)
     heuristic_success = None
     if cfg.eval.heuristic_baseline:
