@@ -174,8 +174,8 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
 
 def eval_seed(seed: int, frames: int) -> int:
     """The env seed of the in-run evaluation at ``frames``: a function of ``(seed, frames)`` alone
-    (NumPy's ``SeedSequence``, so nearby frame counts give unrelated seeds, none of the plain
-    ``seed + k`` the training envs use).
+    (NumPy's ``SeedSequence``: nearby frame counts give unrelated seeds, apart from the plain
+    ``seed + k`` of the training envs).
 
     Examples:
         >>> eval_seed(10_000, 2500) == eval_seed(10_000, 2500) != eval_seed(10_000, 5000)
