@@ -10,7 +10,8 @@ import torch
 from torchrl.collectors import MultiAsyncCollector, MultiSyncCollector
 
 from mocks import ConstantPolicy, make_mock_env
-from torchrl_sherpa.relay import RelayPolicy, StepwiseInjectionPolicy
+from torchrl_sherpa.injection import StepwiseInjectionPolicy
+from torchrl_sherpa.relay import RelayPolicy
 
 STEPS = 20  # the mock's episodes: truncated at 20 steps, never terminated
 

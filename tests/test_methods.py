@@ -12,7 +12,8 @@ from test_training import TINY, cfg_with
 from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.her import GoalHERReplayBuffer, HERReplay, make_goal_reward_fn
 from torchrl_sherpa.objectives import ImitationRegularizedLoss
-from torchrl_sherpa.relay import ACTOR, HEURISTIC, StepwiseInjectionPolicy
+from torchrl_sherpa.injection import StepwiseInjectionPolicy
+from torchrl_sherpa.relay import ACTOR, HEURISTIC
 from torchrl_sherpa.training import build_run, train, validate_config
 from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_sac_loss, make_td3_actor
 from torchrl_sherpa.training.methods import LinearDecay

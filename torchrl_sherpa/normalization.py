@@ -18,7 +18,7 @@ from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import RandomPolicy
 
-from torchrl_sherpa.relay import StepwiseInjectionPolicy
+from torchrl_sherpa.injection import StepwiseInjectionPolicy
 
 __all__ = ["RunningNorm", "NormalizedQNet", "RunningNormUpdate", "fit_obs_norm"]
 
@@ -159,7 +159,7 @@ def fit_obs_norm(
     :class:`RunningNormUpdate` hook goes on updating them).
 
     Each step, the heuristic acts with probability ``heuristic_prob`` (1/2) and a uniformly
-    random action otherwise (:class:`~torchrl_sherpa.relay.StepwiseInjectionPolicy`), so the
+    random action otherwise (:class:`~torchrl_sherpa.injection.StepwiseInjectionPolicy`), so the
     statistics cover both the states the heuristic visits and those a fresh actor reaches
     (``heuristic_prob=0`` for the baselines that never see the heuristic). Returns the env
     steps used.

@@ -42,13 +42,12 @@ from torchrl.objectives import LossModule
 
 from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.her import HERReplay
+from torchrl_sherpa.injection import LinearDecay, StepwiseInjectionPolicy
 from torchrl_sherpa.objectives import ImitationRegularizedLoss
-from torchrl_sherpa.relay import LinearDecay, RelayPolicy, StepwiseInjectionPolicy
+from torchrl_sherpa.relay import RelayPolicy
 from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
 from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_td3_actor, make_td3_exploration, make_td3_loss
-from torchrl_sherpa.training.levers import (
-    make_sac_family_loss, split_extra_keys, measure_switch_horizon, split_episode_fn,
-)
+from torchrl_sherpa.training.levers import make_sac_family_loss, measure_switch_horizon, split_episode_fn, split_extra_keys
 
 __all__ = [
     "METHODS", "BuildContext", "LinearDecay", "Method", "MethodParts", "build_method", "get_method",
