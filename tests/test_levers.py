@@ -380,6 +380,7 @@ def test_the_cheaper_update_presets_change_one_field_each():
     assert changed("half_utd") == {"optim.utd_ratio": 0.5}
     assert changed("layernorm_half_utd") == {**changed("layernorm"), **changed("half_utd")}
     assert changed("horizon_half_utd") == {**changed("horizon"), **changed("half_utd")}
+    assert changed("imitate_half_utd") == {**changed("imitate"), **changed("half_utd")}
     assert changed("running_norm") == {"network.obs_norm_running": True}
 
 
