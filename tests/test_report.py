@@ -515,8 +515,8 @@ def test_speed_table_compares_the_first_success_step_on_the_episodes_both_solved
         return {"per_episode": {"success": success, "steps_to_success": first, "goal_distance_start": [0.1] * 4}}
 
     for seed, (actor, heur) in enumerate([
-        (per([1, 1, 0, 1], [20, 30, -1, 50]), per([1, 1, 1, 0], [40, 30, 40, -1])),  # both solved: 0 and 1
-        (per([1, 0, 1, 1], [10, -1, 60, 25]), per([1, 1, 1, 1], [40, 40, 40, 40])),  # both solved: 0, 2 and 3
+        (per([1, 1, 0, 1], [20, 30, 45, 50]), per([1, 1, 1, 0], [40, 30, 40, -1])),  # both solved: 0 and 1
+        (per([1, 0, 1, 1], [10, 35, 60, 25]), per([1, 1, 1, 0], [40, 40, 40, 40])),  # both solved: 0, 2
     ]):
         _write(tmp_path, {**_summary("FetchStack-v0", "sherpa+pr", seed, [0.0, 0.5, 0.7]), "total_frames": 100})
         (tmp_path / "FetchStack-v0/sherpa+pr/superior" / f"seed{seed}" / "eval_100frames_4ep_seed0.json").write_text(
@@ -526,6 +526,9 @@ def test_speed_table_compares_the_first_success_step_on_the_episodes_both_solved
     header, rows = speed_table(collect(load_summaries(tmp_path)))
     assert [r[1] for r in rows] == ["sherpa+pr"]
     row = dict(zip(header, rows[0]))
-    assert (row["seeds"], row["episodes both solved"]) == ("2", "5")
-    assert row["first success step, actor / heuristic"] == f"{(20 + 30 + 10 + 60 + 25) / 5:.1f} / {(40 + 30 + 120) / 5:.1f}"
-    assert row["actor sooner / same / later"] == "3 / 1 / 1"
+    assert (row["seeds"], row["episodes both solved"]) == ("2", "4")
+    assert row["first success step, actor / heuristic"] == f"{(20 + 30 + 10 + 60) / 4:.1f} / {(40 + 30 + 80) / 4:.1f}"
+    assert row["actor sooner / same / later"] == "2 / 1 / 1"
+    # episode 2 (seed 0) and episode 1 (seed 1): the actor's success held at some step, not the last;
+    # the heuristic's episode 3 of seed 1 likewise
+    assert row["solved, then undone by the end (actor / heuristic)"] == "2 / 1"

@@ -249,7 +249,8 @@ def write_report(
         "final": "Final actor vs its heuristic on the same episodes (every run with an `eval_run ... heuristic=true`; "
                  "exact McNemar p per seed)",
         "speed": "How soon the episodes that the actor and its heuristic both solved were solved (the step of "
-                 "the first success, from `eval_run ... heuristic=true outcomes=true`; pooled over seeds)",
+                 "the first success, from `eval_run ... heuristic=true outcomes=true`; pooled over seeds), and how "
+                 "many episodes reached success at some step but not at the last (summed over seeds)",
         "between": "Final actors paired with each other on the same episodes (every two labels of a task, "
                    "heuristic and seed whose `eval_run` kept per-episode outcomes, `outcomes=true`; exact McNemar p)",
         "milestones": "Where episodes stall: the share of the final evaluation's episodes in which each of the "

@@ -225,7 +225,7 @@ def between_table(cells: dict[tuple[str, str, str], Any]):
 
 
 SPEED_HEADER = ["task", "label", "heuristic", "seeds", "episodes both solved", "first success step, actor / heuristic",
-                "actor sooner / same / later"]
+                "actor sooner / same / later", "solved, then undone by the end (actor / heuristic)"]
 
 
 def _first_successes(outcomes: dict | None) -> list[int | None] | None:
@@ -237,13 +237,22 @@ def _first_successes(outcomes: dict | None) -> list[int | None] | None:
     return [int(t) if s else None for s, t in zip(per["success"], per["steps_to_success"])]
 
 
+def _undone(outcomes: dict) -> int:
+    """Episodes whose success held at some step but not at the last (Fetch episodes go on after
+    success, and the episode's success is its last step's): a goal reached, then lost."""
+    per = outcomes["per_episode"]
+    return sum(int(t) >= 0 and not s for s, t in zip(per["success"], per["steps_to_success"]))
+
+
 def speed_table(cells: dict[tuple[str, str, str], Any]):
     """``(header, rows)``: how soon the final actor solves the episodes it and its heuristic both
     solved, for every (task, label, heuristic) whose final ``eval_run`` kept both players'
     per-episode outcomes (``outcomes=true``, ``heuristic=true``): the mean step of the first
     success of each (pooled over seeds) and on how many of those episodes the actor got there
     sooner, at the same step, or later. A success rate below the heuristic's can hide an actor
-    that is faster where it succeeds. ``None`` if no run has them.
+    that is faster where it succeeds, or one that reaches the goal and then loses it before the
+    episode ends (the last column, over every episode, summed over seeds). ``None`` if no run has
+    them.
 
     Examples:
         >>> class Cell: runs = []
@@ -252,14 +261,16 @@ def speed_table(cells: dict[tuple[str, str, str], Any]):
     """
     rows = []
     for (task, lab, var), cell in sorted(cells.items()):
-        pairs, seeds = [], 0
+        pairs, seeds, undone = [], 0, [0, 0]
         for run in cell.runs:
             e = final_eval(run) or {}
-            actor, heur = _first_successes(e.get("outcomes")), _first_successes((e.get("heuristic") or {}).get("outcomes"))
+            a_out, h_out = e.get("outcomes"), (e.get("heuristic") or {}).get("outcomes")
+            actor, heur = _first_successes(a_out), _first_successes(h_out)
             if actor is None or heur is None or len(actor) != len(heur):
                 continue
             seeds += 1
             pairs += [(a, h) for a, h in zip(actor, heur) if a is not None and h is not None]
+            undone = [undone[0] + _undone(a_out), undone[1] + _undone(h_out)]
         if not seeds:
             continue
         if pairs:
@@ -269,7 +280,7 @@ def speed_table(cells: dict[tuple[str, str, str], Any]):
                      f"{sum(x > y for x, y in pairs)}")
         else:
             steps = order = "–"
-        rows.append([task, lab, var, str(seeds), str(len(pairs)), steps, order])
+        rows.append([task, lab, var, str(seeds), str(len(pairs)), steps, order, f"{undone[0]} / {undone[1]}"])
     return (SPEED_HEADER, rows) if rows else None
 
 
