@@ -2,7 +2,7 @@
 
 TorchRL's multi-process collectors (``MultiSyncCollector``, ``MultiAsyncCollector``,
 ``AsyncCollector``) seed each worker's global torch RNG on ``set_seed``, and a relay in a worker
-draws from that RNG (see :mod:`torchrl_sherpa.relay`). A remote collector built by
+draws from that RNG (see :mod:`torchrl_sherpa.mixing`). A remote collector built by
 :class:`~torchrl.collectors.distributed.RayCollector` is a plain
 :class:`~torchrl.collectors.Collector` whose ``set_seed`` seeds its envs only: its relay draws
 from the RNG its Ray worker seeded at random (measured with ray 2.61, torchrl 0.15), so the
