@@ -99,7 +99,8 @@ def test_the_package_import_graph_has_no_circle():
 def test_components_do_not_import_the_assembly():
     graph = _import_graph()
     floor = ("torchrl_sherpa.relay", "torchrl_sherpa.mixing", "torchrl_sherpa.injection", "torchrl_sherpa.replay",
-             "torchrl_sherpa.her", "torchrl_sherpa.evaluation", "torchrl_sherpa.video", "torchrl_sherpa.checkpoint", "torchrl_sherpa.metrics", "torchrl_sherpa.rewards")
+             "torchrl_sherpa.her", "torchrl_sherpa.evaluation", "torchrl_sherpa.video", "torchrl_sherpa.checkpoint",
+             "torchrl_sherpa.metrics", "torchrl_sherpa.rewards")
     for mod in graph:
         if mod.startswith(floor) or mod.startswith(("torchrl_sherpa.envs", "torchrl_sherpa.heuristics")):
             up = [t for t in graph[mod] if t.startswith("torchrl_sherpa.training")]
