@@ -62,14 +62,8 @@ class StepwiseInjectionPolicy(MixingPolicy):
             raise ValueError(f"prob must be within [0, 1], got {prob!r}.")
         self.prob = prob
         self.frames = 0
-        super().__init__(
-            actor,
-            heuristic,
-            action_key=action_key,
-            source_key=source_key,
-            is_init_key=is_init_key,
-            generator=generator,
-        )
+        super().__init__(actor, heuristic, action_key=action_key, source_key=source_key, is_init_key=is_init_key,
+                         generator=generator)
 
     def current_prob(self) -> float:
         """The injection probability at the current frame count."""

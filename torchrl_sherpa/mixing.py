@@ -199,7 +199,8 @@ class MixingPolicy(TensorDictModuleBase):
         return primers[0] if len(primers) == 1 else Compose(*primers)
 
     def _source(self, tensordict: TensorDictBase, batch_shape: torch.Size) -> torch.Tensor:
-        raise NotImplementedError  # implemented by subclasses
+        raise NotImplementedError(f"{type(self).__name__} must implement _source(tensordict, batch_shape): "
+                                  "an int64 [*B, 1] tensor of ACTOR / HEURISTIC")
 
     def _is_init(self, tensordict: TensorDictBase) -> torch.Tensor:
         is_init = tensordict.get(self.is_init_key, None)
