@@ -150,6 +150,7 @@ def test_an_extended_rlingua_run_keeps_the_schedule_it_trained_with(tmp_path):
     assert longer.policy.prob == LinearDecay(1.0, 0.0, 500)
     longer.policy.load_state_dict(run.policy.state_dict())
     assert longer.policy.prob == LinearDecay(1.0, 0.0, 100) and longer.policy.current_prob() == 0.0
+    assert float(longer.policy.p) == 0.0  # the buffer a collector's worker reads follows the load
     herpa = StepwiseInjectionPolicy(run.policy.actor, run.policy.heuristic, prob=0.3)
     herpa.load_state_dict(StepwiseInjectionPolicy(run.policy.actor, run.policy.heuristic, prob=0.2).state_dict())
     assert herpa.prob == 0.2

@@ -381,10 +381,23 @@ def test_asynchronous_collection_trains_with_the_same_routing_and_update_count(t
     restore_run(again, path)
     again.trainer.train()
     assert again.trainer.collected_frames == 300 and again.stepper.updates == run.stepper.updates + 100
-    bad = cfg_with(*TINY, "method=rlingua", "collector.asynchronous=true")  # its schedule lives in the learner
-    with pytest.raises(ValueError, match="collector.asynchronous=true with method=rlingua"):
-        train(bad, tmp_path / "rlingua")
-    assert not (tmp_path / "rlingua").exists()
+
+
+def test_asynchronous_rlingua_worker_follows_the_learners_schedule(tmp_path):
+    from torchrl_sherpa.training import build_run
+
+    # the schedule advances in the learner (p: 1 -> 0 over the first 100 frames); the worker
+    # reads it through the policy's buffer with the weights, one batch behind as they are
+    cfg = cfg_with(*TINY, "method=rlingua", "collector.asynchronous=true", "rlingua.prob_start=1.0",
+                   "rlingua.prob_end=0.0", "rlingua.decay_fraction=0.5")
+    run = build_run(cfg, tmp_path)
+    shares = []
+    run.trainer.register_op("batch_process", lambda b: shares.append(float((b["relay_source"] == 1).float().mean())))
+    run.trainer.train()
+    assert len(shares) == 20 and run.policy.frames == 200 and float(run.policy.p) == 0.0
+    assert shares[:2] == [1.0, 1.0]  # p = 1 until the learner has stepped past the first batch
+    assert shares[12:] == [0.0] * 8  # batch i runs at p = 1 - (i - 1) / 10: 0 from batch 11
+    assert 0.0 < sum(shares[2:11]) < 9.0  # and in between it decays
 
 
 def test_heuristic_check_reads_a_workers_batch():

@@ -58,12 +58,39 @@ class StepwiseInjectionPolicy(MixingPolicy):
         source_key="relay_source",
         is_init_key="is_init",
     ) -> None:
-        if not callable(prob) and not (0.0 <= float(prob) <= 1.0):
-            raise ValueError(f"prob must be within [0, 1], got {prob!r}.")
-        self.prob = prob
-        self.frames = 0
         super().__init__(actor, heuristic, action_key=action_key, source_key=source_key, is_init_key=is_init_key,
                          generator=generator)
+        # the current probability as a tensor: it follows the module's device and, being one of
+        # its buffers, the weights a collector's worker takes from the learner (an asynchronous
+        # worker never calls :meth:`step`; it reads the learner's schedule through this buffer)
+        self.register_buffer("p", torch.zeros((), device=self.nonfinite_steps.device), persistent=False)
+        self._frames = 0
+        self.prob = prob
+
+    @property
+    def prob(self) -> float | Callable[[int], float]:
+        """The injection probability: a float or a schedule of the frames seen (see :meth:`step`)."""
+        return self._prob
+
+    @prob.setter
+    def prob(self, prob: float | Callable[[int], float]) -> None:
+        if not callable(prob) and not (0.0 <= float(prob) <= 1.0):
+            raise ValueError(f"prob must be within [0, 1], got {prob!r}.")
+        self._prob = prob
+        self._refresh()
+
+    @property
+    def frames(self) -> int:
+        """Frames seen so far (the schedule's argument)."""
+        return self._frames
+
+    @frames.setter
+    def frames(self, frames: int) -> None:
+        self._frames = int(frames)
+        self._refresh()
+
+    def _refresh(self) -> None:
+        self.p.fill_(self.current_prob())
 
     def current_prob(self) -> float:
         """The injection probability at the current frame count."""
@@ -96,7 +123,7 @@ class StepwiseInjectionPolicy(MixingPolicy):
     def _source(self, tensordict: TensorDictBase, batch_shape: torch.Size) -> torch.Tensor:
         self._is_init(tensordict)  # same contract as the relay: an InitTracker'd env
         u = torch.rand((*batch_shape, 1), generator=self.generator)
-        source = (u < self.current_prob()).to(torch.int64)
+        source = (u < self.p.to(u.device)).to(torch.int64)
         device = tensordict.device
         return source.to(device) if device is not None else source
 

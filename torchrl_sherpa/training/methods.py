@@ -180,10 +180,6 @@ def _check_rlingua(cfg: DictConfig) -> None:
     _check_her(cfg)
     if cfg.rlingua.base not in ("td3", "sac"):
         raise ValueError(f"rlingua.base={cfg.rlingua.base!r}: use td3 (RLingua's own) or sac.")
-    if cfg.collector.asynchronous:
-        raise ValueError("collector.asynchronous=true with method=rlingua: its decaying injection schedule "
-                         "advances in the learner's process and would not reach the collector's worker; "
-                         "use collector.asynchronous=false.")
 
 
 def _rlingua_agent(cfg: DictConfig) -> str:
