@@ -102,44 +102,58 @@ def test_the_relay_compiles_without_graph_breaks(make):
 
 
 class _Bias(torch.nn.Module):
-    """An actor whose every action is its bias: which weights acted can be read off the actions."""
+    """An actor whose every action is its bias: which weights acted can be read off the actions.
+    ``buffer=True``: the bias is a running normaliser's mean (a buffer, as
+    ``network.obs_norm_running`` updates it in place), not a parameter."""
 
-    def __init__(self):
+    def __init__(self, buffer: bool = False):
         super().__init__()
-        self.b = torch.nn.Parameter(torch.zeros(3))
+        from torchrl_sherpa.normalization import RunningNorm
+
+        self.norm = RunningNorm(3) if buffer else None
+        self.p = None if buffer else torch.nn.Parameter(torch.zeros(3))
+
+    @property
+    def b(self) -> torch.Tensor:
+        return self.norm.mean if self.norm is not None else self.p
 
     def forward(self, obs):
         return torch.zeros(*obs.shape[:-1], 3) + self.b
 
 
-def _async_batches(seed, step=0.0, batches=6):
+def _async_batches(seed, step=0.0, batches=6, buffer=False):
     from tensordict.nn import TensorDictModule
 
     from torchrl_sherpa.training.collection import make_collector
 
-    actor = TensorDictModule(_Bias(), ["observation"], ["action"])
+    bias = _Bias(buffer)
+    actor = TensorDictModule(bias, ["observation"], ["action"])
     policy = RelayPolicy(actor, ConstantPolicy(-1.0), 2, max_episode_steps=STEPS)
     collector = make_collector(env_fn(), policy, 2 * STEPS, 2 * STEPS * batches, create_env_fn=env_fn, seed=seed)
     out = []
     try:
         for i, batch in enumerate(collector):
             out.append(batch.clone())
-            with torch.no_grad():  # the learner's update: the worker must follow it
-                actor.module.b.fill_(step * (i + 1))
+            with torch.no_grad():  # the learner's update, in place: the worker must follow it
+                bias.b.fill_(step * (i + 1))
     finally:
         collector.shutdown()
     return out
 
 
-def test_async_collector_runs_the_relay_in_a_worker_that_follows_the_learners_weights():
-    batches = _async_batches(seed=0, step=0.1)
-    assert len(batches) == 6 and batches[0].shape == (2, STEPS)
+def _check_lag(batches):
     for i, batch in enumerate(batches):
         acted = batch["relay_source"].squeeze(-1) == 0
         # batch i is collected while the learner updates on batch i - 1: with the weights it
         # had after batch i - 2 (0.1 * (i - 1)), one version for the whole batch
         expected = torch.full_like(batch["action"][acted][:, 0], 0.1 * max(i - 1, 0))
         torch.testing.assert_close(batch["action"][acted][:, 0], expected)
+
+
+def test_async_collector_runs_the_relay_in_a_worker_that_follows_the_learners_weights():
+    batches = _async_batches(seed=0, step=0.1)
+    assert len(batches) == 6 and batches[0].shape == (2, STEPS)
+    _check_lag(batches)
     full = [ep for b in batches for row in episodes(b) for ep in row]
     assert len(full) == 12  # 6 batches x 2 envs, one whole episode each
     for ep in full:
@@ -148,6 +162,12 @@ def test_async_collector_runs_the_relay_in_a_worker_that_follows_the_learners_we
     again, other = _async_batches(seed=0), _async_batches(seed=1)
     assert all(torch.equal(x["relay_source"], y["relay_source"]) for x, y in zip(batches, again))
     assert not all(torch.equal(x["relay_source"], y["relay_source"]) for x, y in zip(batches, other))
+
+
+def test_async_worker_follows_the_learners_running_normaliser():
+    # network.obs_norm_running updates the normaliser's buffers in place in the learner: the
+    # worker takes them with the weights, with the same one-batch lag
+    _check_lag(_async_batches(seed=0, step=0.1, buffer=True))
 
 
 def test_ray_collector_workers_draw_independent_reproducible_segments(monkeypatch):

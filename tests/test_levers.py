@@ -420,12 +420,15 @@ def test_first_reach():
 
 # -- a running input normaliser (network.obs_norm_running) ------------------------------------------
 
-@pytest.mark.parametrize("method", ["sherpa", "td3_her"])
-def test_running_norm_merges_every_collected_row_into_the_actor_and_the_losss_critics(tmp_path, method):
+@pytest.mark.parametrize("method,extra", [("sherpa", []), ("td3_her", []), ("sherpa", ["collector.asynchronous=true"])])
+def test_running_norm_merges_every_collected_row_into_the_actor_and_the_losss_critics(tmp_path, method, extra):
     from torchrl_sherpa.normalization import RunningNorm
     from torchrl_sherpa.training import build_run, make_config
 
-    run = build_run(make_config([*TINY, f"method={method}", "+preset=running_norm", "logger.backend=none"]), tmp_path)
+    # asynchronous: the worker's batches are merged in the learner, whose actor the worker follows
+    # (tests/test_collectors.py: the normaliser's buffers reach it with the weights)
+    run = build_run(make_config([*TINY, f"method={method}", "+preset=running_norm", "logger.backend=none", *extra]),
+                    tmp_path)
     norm = next(m for m in run.actor.modules() if isinstance(m, RunningNorm))
     base = run.extras["parts"].base_loss
     fitted = norm.mean.clone()
@@ -456,7 +459,6 @@ def test_frozen_norm_is_the_default_and_running_norm_refuses_what_it_cannot_upda
     run.trainer.train()
     assert int(norm.count) == run.extras["norm_frames"]  # fitted before training, frozen after
     for extra, says in ((["network.obs_norm=false"], "needs network.obs_norm=true"),
-                        (["collector.asynchronous=true"], "collector.asynchronous=true"),
                         (["method=bc"], "fits its own normalisers")):
         with pytest.raises(ValueError, match=f"network.obs_norm_running=true .*{says}"):
             validate_config(make_config([*TINY, "network.obs_norm_running=true", *extra]))

@@ -166,9 +166,10 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
         raise ValueError(f"compile.fused=true computes SAC's twin-critic loss on plain tensors; {method.name} {why}. "
                          "Use compile.fused=false.")
     n = cfg.network
-    if n.obs_norm_running and (not n.obs_norm or cfg.collector.asynchronous or method.make_loss is not None):
-        why = ("needs network.obs_norm=true" if not n.obs_norm else "updates the learner's networks, not the copy "
-               "that collector.asynchronous=true steps in its worker" if cfg.collector.asynchronous
+    if n.obs_norm_running and (not n.obs_norm or method.make_loss is not None):
+        # (with collector.asynchronous=true the worker's actor takes the merged statistics, buffers
+        # of the policy, with the learner's weights after every batch)
+        why = ("needs network.obs_norm=true" if not n.obs_norm
                else f"is for the actor-critic methods; {method.name} fits its own normalisers on its demonstrations")
         raise ValueError(f"network.obs_norm_running=true {why}.")
     if uses_redq(cfg) and method.agent_kind(cfg) != "sac":
