@@ -27,7 +27,9 @@ class StepwiseInjectionPolicy(MixingPolicy):
 
     Each step and each env independently draws a Bernoulli(``p``); ``p`` is a float or a
     callable of the number of frames seen so far (see :meth:`step`), for RLingua's decaying
-    schedule. Under deterministic exploration only the actor acts.
+    schedule. Under deterministic exploration only the actor acts. The current probability is
+    the buffer ``p``: a collector's worker takes it with the weights, so a schedule stepped in
+    the learner reaches an asynchronous worker too.
 
     Args:
         actor: the learned policy.
