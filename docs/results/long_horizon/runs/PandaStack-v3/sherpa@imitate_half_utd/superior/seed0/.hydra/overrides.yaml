@@ -1,0 +1,6 @@
+- env.task=PandaStack-v3
+- +method_label=sherpa@imitate_half_utd
+- seed=0
+- resume=auto
+- collector.total_frames=200000
+- progress_bar=False
