@@ -15,14 +15,15 @@ from torchrl_sherpa.training import evaluate_heuristic
 # first 200 of the 500 episodes of docs/heuristics.md), for float differences between machines;
 # FetchSlide's sliding is the least reproducible, its floor is ~10 points below
 FLOORS = {  # measured on these 200 episodes (2026-12-16): 100, 100, 100, 39.5, 100, 94.5, 85.5, 79.5%
-    # (FetchSlide's superior since 2026-12-18, contact-angle strike and carried far goals: 65.5%)
+    # (FetchSlide's superior since 2026-12-18, contact-angle strike and carried far goals: 65.5%;
+    # PandaPickAndPlace's since 2026-12-24, a 2 cm grasp test: 100.0%)
     ("FetchReach-v4", "superior"): 0.95,
     ("FetchPush-v4", "superior"): 0.95,
     ("FetchPickAndPlace-v4", "superior"): 0.95,
     ("FetchSlide-v4", "superior"): 0.55,
     ("PandaReach-v3", "superior"): 0.95,
     ("PandaPush-v3", "superior"): 0.90,
-    ("PandaPickAndPlace-v3", "superior"): 0.80,
+    ("PandaPickAndPlace-v3", "superior"): 0.95,
     ("PandaStack-v3", "superior"): 0.75,
 }
 FLOOR_EPISODES = 200  # 300 until 2026-12-16: the floors were a third of CI's time on a slow host
@@ -35,7 +36,7 @@ def test_success_floor(task, variant):
     assert rate >= FLOORS[(task, variant)], rate
 
 
-@pytest.mark.parametrize("task", ["FetchReach-v4", "FetchPush-v4", "FetchSlide-v4", "PandaReach-v3"])
+@pytest.mark.parametrize("task", ["FetchReach-v4", "FetchPush-v4", "FetchSlide-v4", "PandaReach-v3", "PandaPickAndPlace-v3"])
 def test_inferior_is_clearly_worse(task):
     sup = evaluate_heuristic(task, "superior", episodes=100, seed=0, num_envs=10)["success"]
     inf = evaluate_heuristic(task, "inferior", episodes=100, seed=0, num_envs=10)["success"]

@@ -60,9 +60,13 @@ HEURISTICS: dict[str, dict[str, Callable[[], Heuristic]]] = {
         "inferior": lambda: PushHeuristic(action_dim=3, obj_slice=(6, 9), push_speed=0.3),
     },
     "PandaPickAndPlace-v3": {
-        "superior": lambda: PickAndPlaceHeuristic(obj_slice=(7, 10), width_slice=(6, 7), block=0.04),
+        # a 2 cm grasp test (Fetch's 1.2 cm): with 1.2 cm the first fast carry step shifts the
+        # block in the fingers past the test, the gripper opens and flings it out of reach
+        # (83.2% -> 100.0% on docs' 500 episodes; docs/heuristics.md)
+        "superior": lambda: PickAndPlaceHeuristic(obj_slice=(7, 10), width_slice=(6, 7), block=0.04, grasp_tol=0.02),
         # lower move velocity
-        "inferior": lambda: PickAndPlaceHeuristic(obj_slice=(7, 10), width_slice=(6, 7), block=0.04, max_speed=0.2),
+        "inferior": lambda: PickAndPlaceHeuristic(obj_slice=(7, 10), width_slice=(6, 7), block=0.04, grasp_tol=0.02,
+                                                  max_speed=0.2),
     },
     "PandaStack-v3": {
         # full speed knocks the lower block off (52.6% at 1.0 vs 80% at 0.5, 100 episodes)
