@@ -20,6 +20,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from torchrl_sherpa.checkpoint import CheckpointError
 from torchrl_sherpa.training import RunDir, evaluate_run
 
 
@@ -52,7 +53,7 @@ def main(cfg: DictConfig) -> None:
                               checkpoint=cfg.checkpoint, heuristic=cfg.heuristic, device=cfg.device,
                               outcomes=cfg.outcomes, gamma=cfg.gamma,
                               heuristic_cache=cfg.get("heuristic_cache"))
-    except (FileNotFoundError, ValueError) as err:
+    except (FileNotFoundError, ValueError, CheckpointError) as err:  # bad input: one line, exit 2
         print(f"eval_run: {err}", file=sys.stderr)
         sys.exit(2)
     result["wall_time_s"] = time.perf_counter() - t0

@@ -171,6 +171,8 @@ def test_evaluate_run_refuses_what_it_cannot_measure(tiny_sweep, tmp_path):
     shutil.copy(tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0" / "config.yaml", tmp_path)
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         evaluate_run(tmp_path, episodes=1)
+    with pytest.raises(FileNotFoundError, match=r"checkpoint='.*ckpt_9': not a checkpoint directory .*newest: none"):
+        evaluate_run(tmp_path, episodes=1, checkpoint=tmp_path / "checkpoints" / "ckpt_9")
     for bad, match in ((0, "episodes=0: must be an integer >= 1"), ("abc", "episodes='abc': must be an integer"),
                        (True, "episodes=True")):
         with pytest.raises(ValueError, match=match):
@@ -195,6 +197,10 @@ def test_eval_run_cli_writes_json(tiny_sweep, tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={tmp_path}"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "no config.yaml" in proc.stderr
+    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={run}",
+                           f"checkpoint={tmp_path / 'nope'}", "episodes=2"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert "not a checkpoint directory" in proc.stderr and "ckpt_000000000200" in proc.stderr
 
 
 PLAIN = '''

@@ -51,7 +51,15 @@ def _learned_run(run_dir: str | os.PathLike):
 
 def _checkpoint(rundir: RunDir, checkpoint: str | os.PathLike | None) -> Path:
     if checkpoint is not None:
-        return Path(checkpoint)
+        path = Path(checkpoint)
+        if not (path / "state.pt").is_file():  # checked before any env is built
+            have = [c.name for c in rundir.checkpoints()]
+            listed = ", ".join(have[-5:]) if have else "none"
+            raise FileNotFoundError(
+                f"checkpoint={str(checkpoint)!r}: not a checkpoint directory (no state.pt there); give a "
+                f"ckpt_* directory, such as {rundir.checkpoints_dir}/<ckpt>, or leave it out for the latest "
+                f"(this run's newest: {listed}).")
+        return path
     latest = rundir.latest_checkpoint()
     if latest is None:
         raise FileNotFoundError(f"{rundir.path} has no checkpoint (checkpoints/ckpt_*): nothing trained to load.")
