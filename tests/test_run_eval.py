@@ -201,6 +201,13 @@ def test_eval_run_cli_writes_json(tiny_sweep, tmp_path):
                            f"checkpoint={tmp_path / 'nope'}", "episodes=2"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert "not a checkpoint directory" in proc.stderr and "ckpt_000000000200" in proc.stderr
+    bad = shutil.copytree(run / "checkpoints" / "ckpt_000000000200", tmp_path / "ckpt_truncated")
+    data = (bad / "state.pt").read_bytes()
+    (bad / "state.pt").write_bytes(data[: len(data) // 2])
+    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "eval_run.py"), f"run={run}", f"checkpoint={bad}",
+                           "episodes=2", "num_envs=1"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert "eval_run: " in proc.stderr and "truncated" in proc.stderr
 
 
 PLAIN = '''
