@@ -17,6 +17,7 @@ import hydra
 from omegaconf import DictConfig
 
 try:
+    from torchrl_sherpa.checkpoint import CheckpointError
     from torchrl_sherpa.training import record_run
     from torchrl_sherpa.video import GLBackendError
 except RuntimeError as err:  # `import mujoco` itself refuses an invalid MUJOCO_GL
@@ -36,7 +37,7 @@ def main(cfg: DictConfig) -> None:
     except GLBackendError as err:
         print(f"record: {err}", file=sys.stderr)
         sys.exit(3)
-    except (FileNotFoundError, ValueError) as err:
+    except (FileNotFoundError, ValueError, CheckpointError) as err:  # bad input: one line, exit 2
         print(f"record: {err}", file=sys.stderr)
         sys.exit(2)
     for p in paths:

@@ -1,6 +1,7 @@
 """Rendering: real frames from MuJoCo (offscreen GL) and PyBullet, clear GL errors, eval videos."""
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -43,6 +44,17 @@ def test_record_cli_writes_mp4(tiny_sweep, tmp_path):
 
     reader = imageio.get_reader(mp4)
     assert reader.count_frames() == 51 and reader.get_data(0).shape == (320, 320, 3)
+
+
+def test_record_cli_truncated_checkpoint_is_one_line(tiny_sweep, tmp_path):
+    run = shutil.copytree(tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed1", tmp_path / "run",
+                          ignore=shutil.ignore_patterns("videos"))
+    state = sorted((run / "checkpoints").glob("ckpt_*"))[-1] / "state.pt"
+    state.write_bytes(state.read_bytes()[: state.stat().st_size // 2])
+    out = subprocess.run([sys.executable, str(ROOT / "recipes" / "record.py"), f"run={run}", "episodes=1",
+                          "heuristic=none", f"out={tmp_path}"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr[-3000:]
+    assert "record: " in out.stderr and "truncated" in out.stderr
 
 
 def test_pybullet_renders_panda_without_gl(tmp_path):
