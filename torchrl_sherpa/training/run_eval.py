@@ -81,8 +81,10 @@ def load_actor(run_dir: str | os.PathLike, env, device: str = "cpu", checkpoint:
         ``(actor, frames)``: the actor in eval mode and the env frames the checkpoint was taken at.
 
     Raises:
-        FileNotFoundError: the run has no ``config.yaml`` or no checkpoint.
+        FileNotFoundError: the run has no ``config.yaml`` or no checkpoint, or ``checkpoint`` is
+            not a checkpoint directory.
         ValueError: the run's method learns nothing (no actor).
+        CheckpointError: the checkpoint cannot be loaded (e.g. truncated).
     """
     rundir, cfg = _learned_run(run_dir)
     path = _checkpoint(rundir, checkpoint)
