@@ -6,8 +6,9 @@ directory (``runs/<task>/<label>/<heuristic>/seed<seed>``, label = method, ``+pr
 rewards, ``-seg<n>`` for a non-default segment count) receives the logs, checkpoints and
 ``summary.json``; its path is printed at the end. ``resume=<run dir>`` alone continues a run as
 it was configured (``collector.total_frames=...`` and the other safe keys may be added). Exit
-status: 0 done, 2 refused (locked directory, unusable checkpoint), 130/143 stopped by
-SIGINT/SIGTERM after writing a checkpoint.
+status: 0 done, 2 refused with one line saying why (a config value out of its range or choices,
+a locked directory, an unusable checkpoint), 130/143 stopped by SIGINT/SIGTERM after writing a
+checkpoint.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from torchrl_sherpa.checkpoint import CheckpointError
-from torchrl_sherpa.training import TrainingInterrupted, register_resolvers, train
+from torchrl_sherpa.training import ConfigError, TrainingInterrupted, register_resolvers, train
 from torchrl_sherpa.training.rundir import RunDirLocked
 from torchrl_sherpa.training.summary import RunSummary
 
@@ -41,7 +42,7 @@ def main(cfg: DictConfig) -> None:
         print("Interrupted before training started: nothing was trained, so there is nothing to resume.",
               file=sys.stderr)
         sys.exit(130)
-    except (RunDirLocked, CheckpointError) as err:
+    except (ConfigError, RunDirLocked, CheckpointError) as err:
         print(f"sherpa_sac: {err}", file=sys.stderr)
         sys.exit(2)
     print(RunSummary.from_dict(summary).headline())

@@ -14,6 +14,7 @@ from hydra import compose, initialize_config_dir
 
 from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.training import (
+    ConfigError,
     NonFiniteLossError,
     make_qvalue,
     make_sac_actor,
@@ -134,12 +135,31 @@ def test_fused_adam_is_the_default_and_matches_the_plain_update():
 )
 def test_bad_config_is_refused_without_a_run_dir(tmp_path, override, match):
     cfg = cfg_with(*TINY, override)
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(ConfigError, match=match):  # a ValueError too
         validate_config(cfg)
     run_dir = tmp_path / "run"
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(ConfigError, match=match):
         train(cfg, run_dir)
     assert not run_dir.exists()
+
+
+def test_config_module_examples_run():
+    import doctest
+
+    from torchrl_sherpa.training import config
+
+    result = doctest.testmod(config, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted >= 5 and result.failed == 0
+
+
+def test_recipe_cli_refuses_a_bad_value_in_one_line(tmp_path):
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "sherpa_sac.py"), *TINY, "relay.num_segments=0",
+         f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr[-3000:]
+    assert "sherpa_sac: relay.num_segments=0 is out of range: it must be >= 1." in out.stderr
+    assert not (tmp_path / "checkpoints").exists() and not (tmp_path / "summary.json").exists()
 
 
 @pytest.mark.parametrize(

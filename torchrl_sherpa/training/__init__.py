@@ -14,7 +14,7 @@ from torchrl_sherpa.evaluation import (
     evaluate_success,
     summarize_outcomes,
 )
-from torchrl_sherpa.training.config import SherpaConfig, make_config, validate_config
+from torchrl_sherpa.training.config import ConfigError, SherpaConfig, make_config, validate_config
 from torchrl_sherpa.training.factories import (
     make_collector,
     make_logger,
@@ -57,7 +57,7 @@ from torchrl_sherpa.training.trainer import (
 )
 
 __all__ = [
-    "METHODS", "BuildContext", "CheckpointHook", "EvalHook", "Evaluation", "GuardedOptimizationStepper",
+    "METHODS", "BuildContext", "CheckpointHook", "ConfigError", "EvalHook", "Evaluation", "GuardedOptimizationStepper",
     "Method", "MethodParts", "NonFiniteLossError", "RunDir", "RunState", "RunSummary", "ScheduleStep",
     "SherpaConfig", "SherpaRun", "TrainMetrics", "TrainingInterrupted", "VideoHook", "build_method", "build_run",
     "episode_outcomes", "episode_successes", "evaluate", "evaluate_heuristic", "evaluate_outcomes",

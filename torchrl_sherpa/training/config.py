@@ -33,7 +33,7 @@ from torchrl_sherpa.training.levers import PRESET_DIR, BCConfig, check_levers, l
 from torchrl_sherpa.training.methods import get_method, split_replay
 
 __all__ = [
-    "PRESET_DIR", "SherpaConfig", "check_device", "check_ranges", "check_stop_at", "load_preset", "make_config",
+    "PRESET_DIR", "ConfigError", "SherpaConfig", "check_device", "check_ranges", "check_stop_at", "load_preset", "make_config",
     "preset_names", "register_configs", "with_schema_defaults",
     "resolve_device", "validate_config",
 ]
@@ -352,13 +352,36 @@ def resolve_device(device: str):
     return torch.device(device)
 
 
+class ConfigError(ValueError):
+    """A config value that :func:`validate_config` refuses; the message names the field, the value
+    and what is allowed. A ``ValueError``, so ``except ValueError`` still catches it; the recipes
+    print it as one line and exit with status 2.
+
+    Examples:
+        >>> try:
+        ...     validate_config(make_config(["relay.num_segments=0"]))
+        ... except ConfigError as err:
+        ...     print(err)
+        relay.num_segments=0 is out of range: it must be >= 1.
+    """
+
+
 def validate_config(cfg: DictConfig) -> None:
     """Refuses a bad config before anything is built, with a message that names the field.
 
     Types and keys are the schema's job; this checks values: the task, the method and its own
     checks (:attr:`~torchrl_sherpa.training.methods.Method.validate`), choices, ranges and
-    divisibility.
+    divisibility. Raises :class:`ConfigError` (a ``ValueError``).
     """
+    try:
+        _check_values(cfg)
+    except ConfigError:
+        raise
+    except ValueError as err:  # every check below states its field in a ValueError
+        raise ConfigError(str(err)) from err
+
+
+def _check_values(cfg: DictConfig) -> None:
     spec = task_spec(cfg.env.task)  # ValueError naming known tasks
     method = get_method(cfg.method)  # ValueError naming known methods
     check_ranges(cfg)
