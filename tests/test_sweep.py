@@ -42,7 +42,8 @@ def test_method_labels_round_trip_to_run_labels(label, method, pr, n, preset):
     "label,match",
     [("ppo", "Unknown method label"), ("sherpa-seg2", "write 'sherpa'"), ("herpa-seg3", "write 'herpa'"),
      ("heuristic+pr", "write 'heuristic'"), ("sherpa-pr", "Unknown method label"),
-     ("sherpa@Fast", "Unknown method label")],
+     ("sherpa@Fast", "Unknown method label"),
+     ("sherpa@nopreset", r"'sherpa@nopreset' names the preset 'nopreset'.*the presets are cheap, fast, ")],
 )
 def test_bad_method_labels_name_the_fix(label, match):
     with pytest.raises(SweepError, match=match):

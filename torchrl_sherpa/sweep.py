@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Sequence
 
 from torchrl_sherpa.training.labels import LabelError
+from torchrl_sherpa.training.levers import preset_names
 from torchrl_sherpa.training.labels import parse_method_label as _parse_label
 
 __all__ = [
@@ -59,11 +60,18 @@ class SweepError(ValueError):
 
 
 def parse_method_label(label: str, known: Sequence[str] | None = None) -> dict:
-    """:func:`~torchrl_sherpa.training.labels.parse_method_label`, raising :class:`SweepError`."""
+    """:func:`~torchrl_sherpa.training.labels.parse_method_label`, raising :class:`SweepError`;
+    a label's ``@<preset>`` must name a preset of ``recipes/config/preset/`` (checked where that
+    directory exists, so before any run is launched)."""
     try:
-        return _parse_label(label, known)
+        parsed = _parse_label(label, known)
     except LabelError as err:
         raise SweepError(str(err)) from None
+    presets = preset_names()
+    if parsed["preset"] and presets and parsed["preset"] not in presets:
+        raise SweepError(f"methods: {label!r} names the preset {parsed['preset']!r}, which is not in "
+                         f"recipes/config/preset/; the presets are {', '.join(presets)}.")
+    return parsed
 
 
 def method_label_yaml(label: str, known: Sequence[str] | None = None) -> str:
