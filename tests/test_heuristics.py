@@ -118,7 +118,7 @@ def test_coords_match_the_tensor_ops():
     assert coords.phase_of([torch.tensor(False)]).tolist() == [-1]  # unbatched
 
 
-@pytest.mark.parametrize("module", ["base", "coords", "strategies", "long_horizon", "registry"])
+@pytest.mark.parametrize("module", ["base", "coords", "strategies", "long_horizon", "registry", "loading"])
 def test_docstring_examples(module):
     mod = importlib.import_module(f"torchrl_sherpa.heuristics.{module}")
     result = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)

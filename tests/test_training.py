@@ -131,6 +131,9 @@ def test_fused_adam_is_the_default_and_matches_the_plain_update():
         ("optim.fused=maybe", "optim.fused"),
         ("optim.target_update=sometimes", "optim.target_update"),
         ("herpa.prob=1.5", "herpa.prob"),
+        ("logger.backend=nonesuch", r"logger\.backend='nonesuch': use one of csv, tensorboard, wandb, none"),
+        ("heuristic.source=mine.py", r"heuristic\.source must look like 'path/to/file\.py:ClassName'"),
+        ("heuristic.source=/nonexistent/mine.py:Mine", r"heuristic\.source: no file /nonexistent/mine\.py"),
     ],
 )
 def test_bad_config_is_refused_without_a_run_dir(tmp_path, override, match):

@@ -11,11 +11,28 @@ import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 
-__all__ = ["HeuristicValidationError", "build_heuristic", "load_heuristic", "validate_heuristic"]
+__all__ = ["HeuristicValidationError", "build_heuristic", "check_heuristic_source", "load_heuristic", "validate_heuristic"]
 
 
 class HeuristicValidationError(ValueError):
     """A heuristic that cannot drive the env (each check has its own message)."""
+
+
+def check_heuristic_source(source: str) -> None:
+    """Checks the form of a ``heuristic.source`` without running any of its code: ``where:ClassName``,
+    and where ``where`` ends in ``.py``, that the file exists (a ``ValueError`` or ``FileNotFoundError``).
+
+    Examples:
+        >>> check_heuristic_source("torchrl_sherpa.heuristics.strategies:ReachHeuristic")
+        >>> check_heuristic_source("mine.py")
+        Traceback (most recent call last):
+        ValueError: heuristic.source must look like 'path/to/file.py:ClassName' or 'module:ClassName', got 'mine.py'.
+    """
+    if ":" not in source:
+        raise ValueError(f"heuristic.source must look like 'path/to/file.py:ClassName' or 'module:ClassName', got {source!r}.")
+    where = source.rsplit(":", 1)[0]
+    if where.endswith(".py") and not Path(where).expanduser().resolve().is_file():
+        raise FileNotFoundError(f"heuristic.source: no file {Path(where).expanduser().resolve()}.")
 
 
 def load_heuristic(source: str, **kwargs) -> TensorDictModuleBase:
@@ -28,13 +45,10 @@ def load_heuristic(source: str, **kwargs) -> TensorDictModuleBase:
         >>> type(h).__name__
         'ReachHeuristic'
     """
-    if ":" not in source:
-        raise ValueError(f"heuristic.source must look like 'path/to/file.py:ClassName' or 'module:ClassName', got {source!r}.")
+    check_heuristic_source(source)
     where, name = source.rsplit(":", 1)
     if where.endswith(".py"):
         path = Path(where).expanduser().resolve()
-        if not path.is_file():
-            raise FileNotFoundError(f"heuristic.source: no file {path}.")
         mod_name = f"_sherpa_user_heuristic_{path.stem}"
         spec = importlib.util.spec_from_file_location(mod_name, path)
         module = importlib.util.module_from_spec(spec)

@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.heuristics import make_heuristic
+from torchrl_sherpa.heuristics.loading import check_heuristic_source
 from torchrl_sherpa.training.compiling import CompileConfig, check_compile
 from torchrl_sherpa.training.labels import register_resolvers
 from torchrl_sherpa.training.imitation import DemosConfig, ILConfig
@@ -37,6 +38,9 @@ __all__ = [
     "preset_names", "register_configs", "with_schema_defaults",
     "resolve_device", "validate_config",
 ]
+
+
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")  #: the choices of ``logger.backend``
 
 
 def _r(default, lo=None, hi=None, above: bool = False):
@@ -395,6 +399,13 @@ def _check_values(cfg: DictConfig) -> None:
                          f"replay_buffer.size={cfg.replay_buffer.size}: it could only sample with replacement.")
     if not cfg.heuristic.get("source"):
         make_heuristic(cfg.env.task, cfg.heuristic.variant)  # ValueError naming tasks / variants
+    else:  # its form and file; its code runs (and is validated on a probe env) when the run builds it
+        try:
+            check_heuristic_source(str(cfg.heuristic.source))
+        except FileNotFoundError as err:
+            raise ValueError(str(err)) from None
+    if cfg.logger.backend not in LOGGER_BACKENDS:
+        raise ValueError(f"logger.backend={cfg.logger.backend!r}: use one of {', '.join(LOGGER_BACKENDS)}.")
     for name, value, allowed in (
         ("optim.target_update", cfg.optim.target_update, ("auto", "hard", "soft")),
         ("optim.on_nonfinite", cfg.optim.on_nonfinite, ("raise", "skip")),
