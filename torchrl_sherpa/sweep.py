@@ -31,8 +31,8 @@ from pathlib import Path
 from typing import Sequence
 
 from torchrl_sherpa.training.labels import LabelError
-from torchrl_sherpa.training.levers import preset_names
 from torchrl_sherpa.training.labels import parse_method_label as _parse_label
+from torchrl_sherpa.training.levers import preset_names
 
 __all__ = [
     "GRID_KEYS",
