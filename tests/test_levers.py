@@ -23,7 +23,8 @@ from torchrl_sherpa.objectives import FusedSACLoss
 from torchrl_sherpa.screening import first_reach
 from torchrl_sherpa.sweep import method_label_yaml, parse_method_label
 from torchrl_sherpa.training import train
-from torchrl_sherpa.training.config import make_config, preset_names, validate_config
+from torchrl_sherpa.training.config import make_config, preset_names
+from torchrl_sherpa.training.validation import validate_config
 from torchrl_sherpa.training.hooks import GuardedOptimizationStepper
 from torchrl_sherpa.training.labels import config_label, run_label, split_segments
 from torchrl_sherpa.training.levers import measure_switch_horizon
@@ -452,7 +453,7 @@ def test_running_norm_merges_every_collected_row_into_the_actor_and_the_losss_cr
 def test_frozen_norm_is_the_default_and_running_norm_refuses_what_it_cannot_update(tmp_path):
     from torchrl_sherpa.normalization import RunningNorm
     from torchrl_sherpa.training import build_run, make_config
-    from torchrl_sherpa.training.config import validate_config
+    from torchrl_sherpa.training.validation import validate_config
 
     run = build_run(make_config([*TINY, "logger.backend=none"]), tmp_path)
     norm = next(m for m in run.actor.modules() if isinstance(m, RunningNorm))

@@ -146,13 +146,14 @@ def test_bad_config_is_refused_without_a_run_dir(tmp_path, override, match):
     assert not run_dir.exists()
 
 
-def test_config_module_examples_run():
+@pytest.mark.parametrize("module", ["config", "validation"])
+def test_config_module_examples_run(module):
     import doctest
+    import importlib
 
-    from torchrl_sherpa.training import config
-
-    result = doctest.testmod(config, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.attempted >= 5 and result.failed == 0
+    result = doctest.testmod(importlib.import_module(f"torchrl_sherpa.training.{module}"),
+                             optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted >= 2 and result.failed == 0, result
 
 
 def test_recipe_cli_refuses_a_bad_value_in_one_line(tmp_path):

@@ -14,7 +14,7 @@ from torchrl_sherpa.evaluation import (
     evaluate_success,
     summarize_outcomes,
 )
-from torchrl_sherpa.training.config import ConfigError, SherpaConfig, make_config, validate_config
+from torchrl_sherpa.training.config import SherpaConfig, make_config
 from torchrl_sherpa.training.factories import (
     make_collector,
     make_logger,
@@ -55,6 +55,7 @@ from torchrl_sherpa.training.trainer import (
     task_heuristic,
     train,
 )
+from torchrl_sherpa.training.validation import ConfigError, validate_config
 
 __all__ = [
     "METHODS", "BuildContext", "CheckpointHook", "ConfigError", "EvalHook", "Evaluation", "GuardedOptimizationStepper",

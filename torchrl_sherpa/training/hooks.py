@@ -23,7 +23,7 @@ from torchrl.trainers import DefaultOptimizationStepper, Trainer
 
 from torchrl_sherpa.relay import HEURISTIC
 from torchrl_sherpa.training.compiling import compiled_loss, update_function, with_autocast
-from torchrl_sherpa.training.config import check_stop_at
+from torchrl_sherpa.training.validation import check_stop_at
 from torchrl_sherpa.training.evaluation import evaluate, milestone_checks
 
 __all__ = [

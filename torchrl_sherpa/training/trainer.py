@@ -33,7 +33,7 @@ from torchrl_sherpa.evaluation import evaluate
 from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.normalization import RunningNormUpdate, fit_obs_norm
 from torchrl_sherpa.training.collection import TrainEnvFactory
-from torchrl_sherpa.training.config import SherpaConfig, resolve_device, validate_config
+from torchrl_sherpa.training.config import SherpaConfig, resolve_device
 from torchrl_sherpa.training.levers import autocast_dtype
 from torchrl_sherpa.training.factories import make_collector, make_logger, make_optimizer, make_target_updater, running_norms
 from torchrl_sherpa.training.hooks import (
@@ -46,6 +46,7 @@ from torchrl_sherpa.training.methods import BuildContext, build_method, get_meth
 from torchrl_sherpa.training.resume import extends_finished_run, resume_config, resume_point, resume_target
 from torchrl_sherpa.training.rundir import RunDir, RunSummary
 from torchrl_sherpa.training.state import RunState
+from torchrl_sherpa.training.validation import validate_config
 
 __all__ = ["SherpaRun", "TrainingInterrupted", "build_run", "restore_run", "task_heuristic", "train"]
 
