@@ -26,8 +26,8 @@ LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")  #: the choices of ``l
 
 
 def check_ranges(cfg: DictConfig, schema: type = None, prefix: str = "") -> None:
-    """Checks every field with a declared range (:func:`_r`); the error names the field, the
-    value and the allowed range.
+    """Checks every field with a declared range (:func:`~torchrl_sherpa.training.config._r`); the
+    error names the field, the value and the allowed range.
 
     Examples:
         >>> check_ranges(make_config(["optim.gamma=1.5"]))
