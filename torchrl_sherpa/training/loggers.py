@@ -6,7 +6,9 @@ import logging
 import os
 from typing import Any
 
-__all__ = ["make_logger", "wandb_mode"]
+__all__ = ["LOGGER_BACKENDS", "make_logger", "wandb_mode"]
+
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")  #: the choices of ``logger.backend``
 
 log = logging.getLogger(__name__)
 
@@ -101,7 +103,7 @@ def make_logger(
             except Exception:  # noqa: BLE001 - nothing to finish
                 pass
             return WandbLogger(offline=True, mode="offline", **kwargs)
-    raise ValueError(f"Unknown logger backend {backend!r}: use csv, tensorboard, wandb or none.")
+    raise ValueError(f"Unknown logger backend {backend!r}: use one of {', '.join(LOGGER_BACKENDS)}.")
 
 
 _wandb_mode = wandb_mode  # make_logger's argument shadows the function's name

@@ -18,12 +18,10 @@ from torchrl_sherpa.heuristics.loading import check_heuristic_source
 from torchrl_sherpa.training.compiling import check_compile
 from torchrl_sherpa.training.config import SherpaConfig, make_config
 from torchrl_sherpa.training.levers import check_levers
+from torchrl_sherpa.training.loggers import LOGGER_BACKENDS
 from torchrl_sherpa.training.methods import get_method, split_replay
 
 __all__ = ["LOGGER_BACKENDS", "ConfigError", "check_device", "check_ranges", "check_stop_at", "validate_config"]
-
-LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")  #: the choices of ``logger.backend``
-
 
 def check_ranges(cfg: DictConfig, schema: type = None, prefix: str = "") -> None:
     """Checks every field with a declared range (:func:`~torchrl_sherpa.training.config._r`); the
