@@ -15,7 +15,6 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_sherpa.demos import DemoError
 from torchrl_sherpa.training.imitation import collect_task_demos
 
 
@@ -27,7 +26,7 @@ def main(cfg: DictConfig) -> None:
     try:
         m = collect_task_demos(cfg.env.task, cfg.out, int(cfg.episodes), cfg.heuristic.variant, cfg.heuristic.source,
                                int(cfg.seed), int(cfg.num_envs), cfg.max_tries, int(cfg.random_episodes))
-    except DemoError as err:
+    except (ValueError, FileNotFoundError) as err:  # DemoError, an unknown task / variant / heuristic.source: one line, exit 2
         print(f"collect_demos: {err}", file=sys.stderr)
         sys.exit(2)
     print(f"{m['task']} {m['heuristic']}: {m['episodes']} successful episodes ({m['rows']} steps) of "

@@ -247,6 +247,21 @@ def test_collect_demos_recipe_writes_a_demo_directory_and_refuses_a_bad_task(tmp
                           f"hydra.run.dir={tmp_path / 'h'}"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "out=<dir>" in bad.stderr
+    # bad input: one line naming it, exit 2, nothing played or written (was a traceback, exit 1, for the
+    # task, the variant and the source; a used out= was refused only after every episode was played)
+    for override, says in (("env.task=FetchFly-v0", "No heuristic for task 'FetchFly-v0'. Tasks with heuristics:"),
+                           ("heuristic.variant=best", "Unknown heuristic variant 'best' for FetchReach-v4"),
+                           ("heuristic.source=/nonexistent/mine.py:Mine", "heuristic.source: no file /nonexistent/mine.py"),
+                           ("heuristic.source=no_such_package:Mine", "no module 'no_such_package' can be imported here"),
+                           ("num_envs=0", "num_envs=0: use 1 or more."),
+                           (f"out={tmp_path / 'd'}", "already holds demonstrations")):
+        target = [] if override.startswith("out=") else [f"out={tmp_path / 'new'}"]
+        bad = subprocess.run([sys.executable, str(ROOT / "recipes/collect_demos.py"), "env.task=FetchReach-v4", "episodes=2",
+                              "random_episodes=0", *target, override, f"hydra.run.dir={tmp_path / 'h'}"],
+                             capture_output=True, text=True)
+        lines = [ln for ln in bad.stderr.splitlines() if ln.startswith("collect_demos:")]
+        assert bad.returncode == 2 and len(lines) == 1 and says in lines[0], (override, bad.stderr[-1500:])
+        assert "Traceback" not in bad.stderr and not (tmp_path / "new").exists(), override
 
 
 #: env steps within which each IL method is to reach >= 90% on FetchReach-v4 (500 demonstrations,

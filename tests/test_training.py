@@ -134,6 +134,7 @@ def test_fused_adam_is_the_default_and_matches_the_plain_update():
         ("logger.backend=nonesuch", r"logger\.backend='nonesuch': use one of csv, tensorboard, wandb, none"),
         ("heuristic.source=mine.py", r"heuristic\.source must look like 'path/to/file\.py:ClassName'"),
         ("heuristic.source=/nonexistent/mine.py:Mine", r"heuristic\.source: no file /nonexistent/mine\.py"),
+        ("heuristic.source=no_such_package.h:Mine", r"no module 'no_such_package' can be imported here"),
     ],
 )
 def test_bad_config_is_refused_without_a_run_dir(tmp_path, override, match):

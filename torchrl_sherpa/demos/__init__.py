@@ -37,13 +37,13 @@ Examples:
 """
 
 from torchrl_sherpa.demos.data import (
-    DEMO_FORMAT, DemoError, Demos, collect_demos, demo_buffer, first_episode_mask, load_demos, load_manifest,
-    observation_layout, save_demos,
+    DEMO_FORMAT, DemoError, Demos, check_demo_dir_free, collect_demos, demo_buffer, first_episode_mask, load_demos,
+    load_manifest, observation_layout, save_demos,
 )
 from torchrl_sherpa.demos.minari import export_minari, import_minari
 from torchrl_sherpa.demos.replay import DemoReplay
 
 __all__ = [
-    "DEMO_FORMAT", "DemoError", "DemoReplay", "Demos", "collect_demos", "demo_buffer", "export_minari", "import_minari",
+    "DEMO_FORMAT", "DemoError", "DemoReplay", "Demos", "check_demo_dir_free", "collect_demos", "demo_buffer", "export_minari", "import_minari",
     "first_episode_mask", "load_demos", "load_manifest", "observation_layout", "save_demos",
 ]

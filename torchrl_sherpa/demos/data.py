@@ -217,13 +217,27 @@ def demo_buffer(data: TensorDictBase) -> TensorDictReplayBuffer:
     return rb
 
 
+def check_demo_dir_free(path: str | os.PathLike) -> Path:
+    """``path`` as a :class:`~pathlib.Path` when no demo set is written there yet; a
+    :class:`DemoError` otherwise (a demo set is written once). What :func:`save_demos` checks,
+    callable before the episodes are played.
+
+    Example:
+        >>> import tempfile
+        >>> check_demo_dir_free(tempfile.mkdtemp()).is_dir()
+        True
+    """
+    path = Path(path)
+    if (path / "manifest.json").exists():
+        raise DemoError(f"{path} already holds demonstrations (manifest.json): write to a new directory.")
+    return path
+
+
 def save_demos(demos: Demos, path: str | os.PathLike) -> Path:
     """Writes ``demos`` under ``path``: ``demos/`` and ``suboptimal/`` (TorchRL replay buffers
     written by ``ReplayBuffer.dumps``: one memmap file per entry) and ``manifest.json``; returns ``path``. An existing demo directory
     is refused (a demo set is written once)."""
-    path = Path(path)
-    if (path / "manifest.json").exists():
-        raise DemoError(f"{path} already holds demonstrations (manifest.json): write to a new directory.")
+    path = check_demo_dir_free(path)
     path.mkdir(parents=True, exist_ok=True)
     for name, data in (("demos", demos.data), ("suboptimal", demos.suboptimal)):
         if data is None:

@@ -20,19 +20,27 @@ class HeuristicValidationError(ValueError):
 
 def check_heuristic_source(source: str) -> None:
     """Checks the form of a ``heuristic.source`` without running any of its code: ``where:ClassName``,
-    and where ``where`` ends in ``.py``, that the file exists (a ``ValueError`` or ``FileNotFoundError``).
+    where ``where`` ends in ``.py`` that the file exists, otherwise that its top-level package can be
+    found on the path (located, not imported). Raises ``ValueError`` or ``FileNotFoundError``.
 
     Examples:
         >>> check_heuristic_source("torchrl_sherpa.heuristics.strategies:ReachHeuristic")
         >>> check_heuristic_source("mine.py")
         Traceback (most recent call last):
         ValueError: heuristic.source must look like 'path/to/file.py:ClassName' or 'module:ClassName', got 'mine.py'.
+        >>> check_heuristic_source("no_such_package.heuristics:Mine")
+        Traceback (most recent call last):
+        ValueError: heuristic.source='no_such_package.heuristics:Mine': no module 'no_such_package' can be imported here; give a file ('path/to/file.py:ClassName') or an installed module.
     """
-    if ":" not in source:
+    where, _, name = source.rpartition(":")
+    if not where or not name:
         raise ValueError(f"heuristic.source must look like 'path/to/file.py:ClassName' or 'module:ClassName', got {source!r}.")
-    where = source.rsplit(":", 1)[0]
-    if where.endswith(".py") and not Path(where).expanduser().resolve().is_file():
-        raise FileNotFoundError(f"heuristic.source: no file {Path(where).expanduser().resolve()}.")
+    if where.endswith(".py"):
+        if not Path(where).expanduser().resolve().is_file():
+            raise FileNotFoundError(f"heuristic.source: no file {Path(where).expanduser().resolve()}.")
+    elif importlib.util.find_spec(where.split(".")[0]) is None:  # locates the top package, imports nothing
+        raise ValueError(f"heuristic.source={source!r}: no module {where.split('.')[0]!r} can be imported here; "
+                         "give a file ('path/to/file.py:ClassName') or an installed module.")
 
 
 def load_heuristic(source: str, **kwargs) -> TensorDictModuleBase:

@@ -29,7 +29,8 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from torchrl_sherpa.demos import (
-    DemoError, DemoReplay, collect_demos, demo_buffer, load_demos, load_manifest, observation_layout, save_demos,
+    DemoError, DemoReplay, check_demo_dir_free, collect_demos, demo_buffer, load_demos, load_manifest, observation_layout,
+    save_demos,
 )
 from torchrl_sherpa.envs import POLICY_OBS_KEY, make_env
 from torchrl_sherpa.imitation import (
@@ -118,8 +119,11 @@ def collect_task_demos(
     from torchrl_sherpa.heuristics import build_heuristic
     from torchrl_sherpa.training.labels import heuristic_id
 
+    check_demo_dir_free(out)  # before any episode is played, not after
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise DemoError(f"num_envs={num_envs!r}: use 1 or more.")
     if heuristic is None:
-        heuristic = build_heuristic(task, variant, source, seed=seed)
+        heuristic = build_heuristic(task, variant, source, seed=seed)  # ValueError naming tasks / variants
     env = make_env(task, num_envs=num_envs, seed=seed)
     try:
         demos = collect_demos(env, heuristic, task, episodes, seed, max_tries=max_tries,
