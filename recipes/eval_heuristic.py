@@ -1,6 +1,7 @@
 """Success rate of a heuristic alone: ``python recipes/eval_heuristic.py env.task=FetchPush-v4 episodes=500``.
 
-Prints the rate with a 95% Wilson interval and writes it as JSON (``out=...``, default
+Prints the rate with a 95% Wilson interval (``episodes`` rounded up to a multiple of ``num_envs``)
+and writes it as JSON (``out=...``, default
 ``runs/heuristics/<task>_<variant>.json``). ``heuristic.source=file.py:Class`` evaluates user code.
 """
 
@@ -20,10 +21,14 @@ from torchrl_sherpa.training import evaluate_heuristic
 @hydra.main(config_path="config", config_name="eval_heuristic", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
-    result = evaluate_heuristic(
-        cfg.env.task, cfg.heuristic.variant, cfg.episodes, seed=cfg.seed, num_envs=cfg.num_envs,
-        source=cfg.heuristic.source,
-    )
+    try:
+        result = evaluate_heuristic(
+            cfg.env.task, cfg.heuristic.variant, cfg.episodes, seed=cfg.seed, num_envs=cfg.num_envs,
+            source=cfg.heuristic.source,
+        )
+    except (ValueError, FileNotFoundError) as err:  # an unknown task / variant / source, a bad count: one line, exit 2
+        print(f"eval_heuristic: {err}", file=sys.stderr)
+        sys.exit(2)
     result["wall_time_s"] = time.perf_counter() - t0
     out = Path(cfg.out or f"runs/heuristics/{cfg.env.task}_{result['variant']}.json")
     out.parent.mkdir(parents=True, exist_ok=True)

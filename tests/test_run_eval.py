@@ -242,3 +242,22 @@ def test_a_user_heuristic_without_conditions_trains_and_evaluates_and_a_vanished
     with pytest.warns(UserWarning, match="milestones are not checked"):
         r = evaluate_run(run, episodes=2, num_envs=2)
     assert r["episodes"] == 2 and r["milestone_names"] == []
+
+
+def test_eval_heuristic_cli_writes_json_and_refuses_bad_input_in_one_line(tmp_path):
+    out = tmp_path / "h.json"
+    ok = subprocess.run([sys.executable, str(ROOT / "recipes/eval_heuristic.py"), "env.task=FetchReach-v4", "episodes=3",
+                         "num_envs=2", f"out={out}", f"hydra.run.dir={tmp_path / 'h'}"], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    assert "FetchReach-v4 superior: 100.0%" in ok.stdout and "over 4 episodes" in ok.stdout  # 3 rounded up to 2 envs
+    assert json.loads(out.read_text())["episodes"] == 4
+    # each was a Hydra traceback, exit 1 (episodes=0 played 10 episodes), until session 45
+    for override, says in (("env.task=FetchFly-v0", "No heuristic for task 'FetchFly-v0'"),
+                           ("episodes=0", "episodes=0: must be an integer >= 1."),
+                           ("heuristic.source=no_such_package:Mine", "no module 'no_such_package' can be imported here")):
+        task = [] if override.startswith("env.task=") else ["env.task=FetchReach-v4"]
+        bad = subprocess.run([sys.executable, str(ROOT / "recipes/eval_heuristic.py"), *task, override,
+                              f"out={tmp_path / 'bad.json'}", f"hydra.run.dir={tmp_path / 'h'}"], capture_output=True, text=True)
+        lines = [ln for ln in bad.stderr.splitlines() if ln.startswith("eval_heuristic:")]
+        assert bad.returncode == 2 and len(lines) == 1 and says in lines[0], (override, bad.stderr[-1500:])
+        assert "Traceback" not in bad.stderr and not (tmp_path / "bad.json").exists(), override

@@ -101,6 +101,7 @@ def evaluate_heuristic(
 ) -> dict:
     """Success of a task's heuristic over ``episodes`` seeded episodes, with a 95% interval.
 
+    ``episodes`` is rounded up to a multiple of ``num_envs`` (every env plays whole rounds).
     ``source`` loads user code (checked on a probe env, not on the evaluation env). With
     ``outcomes_gamma`` set, the result also holds ``"outcomes"``: how the episodes went
     (:func:`~torchrl_sherpa.evaluation.summarize_outcomes` at that γ, and per-episode lists).
@@ -110,6 +111,7 @@ def evaluate_heuristic(
         >>> r["success"], r["variant"]
         (1.0, 'superior')
     """
+    _check_counts(episodes, num_envs)
     heuristic = build_heuristic(task, variant, source, seed=seed)
     env = make_env(task, num_envs=num_envs, seed=seed)
     try:
@@ -120,6 +122,13 @@ def evaluate_heuristic(
         env.close()
     return {"task": task, "variant": heuristic_id(variant, source), "source": source, "seed": seed,
             "milestone_names": _names(heuristic), **played.to_dict(outcomes=outcomes_gamma is not None)}
+
+
+def _check_counts(episodes, num_envs) -> None:
+    """A ``ValueError`` naming ``episodes`` or ``num_envs`` unless each is an integer >= 1."""
+    for name, v in (("episodes", episodes), ("num_envs", num_envs)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name}={v!r}: must be an integer >= 1.")
 
 
 def heuristic_cache_key(task: str, variant: str, source: str | None, seed: int, episodes: int, num_envs: int,
@@ -244,9 +253,7 @@ def evaluate_run(
         >>> r["success"], r["ci95"]  # doctest: +SKIP
         (1.0, [0.839, 1.0])
     """
-    for name, v in (("episodes", episodes), ("num_envs", num_envs)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name}={v!r}: must be an integer >= 1.")
+    _check_counts(episodes, num_envs)
     rundir, cfg = _learned_run(run_dir)
     task = cfg.env.task
     path = _checkpoint(rundir, checkpoint)
