@@ -57,6 +57,20 @@ def test_record_cli_truncated_checkpoint_is_one_line(tiny_sweep, tmp_path):
     assert "record: " in out.stderr and "truncated" in out.stderr
 
 
+@pytest.mark.parametrize("kwargs,says", [
+    ({"episodes": 0}, "episodes=0: must be an integer >= 1."),  # was numpy's "need at least one array to concatenate"
+    ({"fps": 0}, "fps=0: must be an integer >= 1."),  # was a video written at 0 frames per second
+    ({"width": -5}, "width=-5: must be an integer >= 1 (or null)."),  # was the renderer's, naming no field
+    ({"seed": -1}, "seed=-1: must be an integer >= 0."),  # was a traceback from the env's seeding
+    ({"fmt": "avi"}, "format='avi': use mp4 or gif."),  # was refused only after every episode was rendered
+])
+def test_record_refuses_bad_values_before_rendering(tiny_sweep, tmp_path, kwargs, says):
+    run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed1"
+    with pytest.raises(ValueError) as err:
+        record_run(run, out=tmp_path, **{"episodes": 1, **kwargs})
+    assert str(err.value) == says and not list(tmp_path.iterdir())
+
+
 def test_pybullet_renders_panda_without_gl(tmp_path):
     from hydra import compose, initialize_config_dir
 

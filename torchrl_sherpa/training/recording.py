@@ -54,6 +54,13 @@ def record_run(
     """
     if heuristic not in ("side", "separate", "none"):
         raise ValueError(f"heuristic={heuristic!r}: use side, separate or none.")
+    if fmt not in ("mp4", "gif"):
+        raise ValueError(f"format={fmt!r}: use mp4 or gif.")
+    for name, value, low in (("episodes", episodes, 1), ("fps", fps, 1), ("width", width, 1), ("seed", seed, 0)):
+        if name == "width" and value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name}={value!r}: must be an integer >= {low}" + (" (or null)." if name == "width" else "."))
     rundir = RunDir(run_dir)
     cfg = rundir.read_config()
     task, max_steps = cfg.env.task, task_spec(cfg.env.task).max_episode_steps
