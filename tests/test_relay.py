@@ -181,6 +181,24 @@ def test_impossible_num_segments(n):
         make_relay(n)
 
 
+@pytest.mark.parametrize("steps,says", [
+    (1, "max_episode_steps=1: an episode needs at least 2 steps to be split into num_segments=2 segments."),
+    (0, "max_episode_steps must be an integer >= 1, got 0."),  # was accepted with one segment
+    (50.0, "max_episode_steps must be an integer >= 1, got 50.0."),
+])
+def test_impossible_max_episode_steps(steps, says):
+    with pytest.raises(ValueError) as err:
+        make_relay(2 if steps == 1 else 1, max_steps=steps)
+    assert str(err.value) == says
+
+
+def test_numpy_integers_are_counts_too():
+    import numpy as np
+
+    relay = make_relay(np.int64(3), max_steps=np.int64(L))
+    assert (relay.num_segments, relay.max_episode_steps) == (3, L) and type(relay.num_segments) is int
+
+
 def test_missing_init_tracker_and_primer():
     relay = make_relay(2)
     td = TensorDict({"observation": torch.zeros(2, 4), "step_count": torch.zeros(2, 1, dtype=torch.long)}, [2])

@@ -279,3 +279,10 @@ def test_gathered_sample_falls_back_where_it_cannot_give_torchrls_sample(case):
     assert set(got.keys(True)) == set(want.keys(True))
     for key in want.keys(True, True):
         assert torch.equal(got.get(key), want.get(key)), key
+
+
+@pytest.mark.parametrize("capacity", [0, -5, 1.5, True])
+def test_make_source_buffers_refuses_a_capacity_that_holds_nothing(capacity):
+    # 0 was accepted, to fail at the first extend with "RuntimeError: ZeroDivisionError"
+    with pytest.raises(ValueError, match=rf"capacity must be an integer >= 1 \(rows per buffer\), got {capacity!r}\."):
+        make_source_buffers(capacity)

@@ -14,6 +14,7 @@ is :class:`~torchrl_sherpa.injection.StepwiseInjectionPolicy`.
 from __future__ import annotations
 
 import logging
+import numbers
 
 import torch
 from tensordict import TensorDictBase
@@ -115,10 +116,13 @@ class RelayPolicy(MixingPolicy):
         switches_key="relay_switches",
         first_key="relay_first",
     ) -> None:
-        if isinstance(num_segments, bool) or not isinstance(num_segments, int) or num_segments < 1:
+        if isinstance(num_segments, bool) or not isinstance(num_segments, numbers.Integral) or num_segments < 1:
             raise ValueError(f"num_segments must be an integer >= 1, got {num_segments!r}.")
+        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, numbers.Integral) or max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}.")
         if max_episode_steps < 2 and num_segments > 1:
-            raise ValueError("An episode needs at least 2 steps to be split into segments.")
+            raise ValueError(f"max_episode_steps={max_episode_steps}: an episode needs at least 2 steps to be split "
+                             f"into num_segments={num_segments} segments.")
         if num_segments > max_episode_steps:
             raise ValueError(
                 f"num_segments={num_segments} cannot fit an episode of {max_episode_steps} steps: "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from typing import Any, Callable, Sequence
 
 import torch
@@ -26,6 +27,8 @@ def make_source_buffers(
         >>> len(d_h), len(d_rl)
         (0, 0)
     """
+    if isinstance(capacity, bool) or not isinstance(capacity, numbers.Integral) or capacity < 1:
+        raise ValueError(f"capacity must be an integer >= 1 (rows per buffer), got {capacity!r}.")
     out = []
     for _ in range(2):
         rb = TensorDictReplayBuffer(
