@@ -15,6 +15,8 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
+from torchrl_sherpa.demos import DemoError, check_demo_dir_free
+from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.training.imitation import collect_task_demos
 
 
@@ -23,10 +25,17 @@ def main(cfg: DictConfig) -> None:
     if not cfg.out:
         print("collect_demos: give the directory to write: out=<dir>", file=sys.stderr)
         sys.exit(2)
+    try:  # bad input (a used out=, an unknown task / variant / source): one line, exit 2
+        check_demo_dir_free(cfg.out)
+        heuristic = build_heuristic(cfg.env.task, cfg.heuristic.variant, cfg.heuristic.source, seed=int(cfg.seed))
+    except (ValueError, FileNotFoundError) as err:
+        print(f"collect_demos: {err}", file=sys.stderr)
+        sys.exit(2)
     try:
         m = collect_task_demos(cfg.env.task, cfg.out, int(cfg.episodes), cfg.heuristic.variant, cfg.heuristic.source,
-                               int(cfg.seed), int(cfg.num_envs), cfg.max_tries, int(cfg.random_episodes))
-    except (ValueError, FileNotFoundError) as err:  # DemoError, an unknown task / variant / heuristic.source: one line, exit 2
+                               int(cfg.seed), int(cfg.num_envs), cfg.max_tries, int(cfg.random_episodes),
+                               heuristic=heuristic)
+    except DemoError as err:  # a bad count, too few successes; anything else keeps its traceback
         print(f"collect_demos: {err}", file=sys.stderr)
         sys.exit(2)
     print(f"{m['task']} {m['heuristic']}: {m['episodes']} successful episodes ({m['rows']} steps) of "

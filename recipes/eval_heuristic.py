@@ -15,20 +15,24 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.training import evaluate_heuristic
+from torchrl_sherpa.training.run_eval import check_counts
 
 
 @hydra.main(config_path="config", config_name="eval_heuristic", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
-    try:
-        result = evaluate_heuristic(
-            cfg.env.task, cfg.heuristic.variant, cfg.episodes, seed=cfg.seed, num_envs=cfg.num_envs,
-            source=cfg.heuristic.source,
-        )
-    except (ValueError, FileNotFoundError) as err:  # an unknown task / variant / source, a bad count: one line, exit 2
+    try:  # bad input (an unknown task / variant / source, a count below 1): one line, exit 2
+        check_counts(cfg.episodes, cfg.num_envs)
+        heuristic = build_heuristic(cfg.env.task, cfg.heuristic.variant, cfg.heuristic.source, seed=cfg.seed)
+    except (ValueError, FileNotFoundError) as err:
         print(f"eval_heuristic: {err}", file=sys.stderr)
         sys.exit(2)
+    result = evaluate_heuristic(  # what fails while the episodes play keeps its traceback
+        cfg.env.task, cfg.heuristic.variant, cfg.episodes, seed=cfg.seed, num_envs=cfg.num_envs,
+        source=cfg.heuristic.source, heuristic=heuristic,
+    )
     result["wall_time_s"] = time.perf_counter() - t0
     out = Path(cfg.out or f"runs/heuristics/{cfg.env.task}_{result['variant']}.json")
     out.parent.mkdir(parents=True, exist_ok=True)

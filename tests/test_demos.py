@@ -264,6 +264,25 @@ def test_collect_demos_recipe_writes_a_demo_directory_and_refuses_a_bad_task(tmp
         assert "Traceback" not in bad.stderr and not (tmp_path / "new").exists(), override
 
 
+class _MustNotPlay:
+    """A heuristic that fails the test if it is ever asked to act."""
+
+    def __call__(self, td):
+        raise AssertionError("the heuristic played although the demo directory was taken")
+
+
+def test_a_taken_demo_directory_is_refused_before_any_episode_is_played(tmp_path):
+    from torchrl_sherpa.training.imitation import collect_task_demos
+
+    save_demos(collect_demos(make_env("FetchReach-v4", num_envs=2, seed=0), make_heuristic("FetchReach-v4"),
+                             "FetchReach-v4", episodes=2, random_episodes=0), tmp_path / "d")
+    with pytest.raises(DemoError, match="already holds demonstrations"):  # was raised by save_demos, after playing
+        collect_task_demos("FetchReach-v4", tmp_path / "d", episodes=2, num_envs=2, random_episodes=0,
+                           heuristic=_MustNotPlay())
+    with pytest.raises(DemoError, match="num_envs=0: use 1 or more."):
+        collect_task_demos("FetchReach-v4", tmp_path / "e", episodes=2, num_envs=0, heuristic=_MustNotPlay())
+
+
 #: env steps within which each IL method is to reach >= 90% on FetchReach-v4 (500 demonstrations,
 #: seed 0): every one of them did within 5,000 in the runs of docs/results/il/ (evaluated every
 #: 2,500 steps there); GAIL, AIRL and ValueDICE only at their last evaluation, so they get twice that

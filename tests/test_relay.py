@@ -183,8 +183,8 @@ def test_impossible_num_segments(n):
 
 @pytest.mark.parametrize("steps,says", [
     (1, "max_episode_steps=1: an episode needs at least 2 steps to be split into num_segments=2 segments."),
-    (0, "max_episode_steps must be an integer >= 1, got 0."),  # was accepted with one segment
-    (50.0, "max_episode_steps must be an integer >= 1, got 50.0."),
+    (0, "max_episode_steps must be an integer >= 1, got 0."),  # was refused naming num_segments only
+    (50.0, "max_episode_steps must be an integer >= 1, got 50.0."),  # was accepted
 ])
 def test_impossible_max_episode_steps(steps, says):
     with pytest.raises(ValueError) as err:

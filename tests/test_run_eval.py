@@ -253,7 +253,10 @@ def test_eval_heuristic_cli_writes_json_and_refuses_bad_input_in_one_line(tmp_pa
     assert json.loads(out.read_text())["episodes"] == 4
     # each was a Hydra traceback, exit 1 (episodes=0 played 10 episodes), until session 45
     for override, says in (("env.task=FetchFly-v0", "No heuristic for task 'FetchFly-v0'"),
+                           ("heuristic.variant=best", "Unknown heuristic variant 'best' for FetchReach-v4"),
                            ("episodes=0", "episodes=0: must be an integer >= 1."),
+                           ("num_envs=0", "num_envs=0: must be an integer >= 1."),
+                           ("heuristic.source=/nonexistent/mine.py:Mine", "heuristic.source: no file /nonexistent/mine.py"),
                            ("heuristic.source=no_such_package:Mine", "no module 'no_such_package' can be imported here")):
         task = [] if override.startswith("env.task=") else ["env.task=FetchReach-v4"]
         bad = subprocess.run([sys.executable, str(ROOT / "recipes/eval_heuristic.py"), *task, override,
@@ -261,3 +264,12 @@ def test_eval_heuristic_cli_writes_json_and_refuses_bad_input_in_one_line(tmp_pa
         lines = [ln for ln in bad.stderr.splitlines() if ln.startswith("eval_heuristic:")]
         assert bad.returncode == 2 and len(lines) == 1 and says in lines[0], (override, bad.stderr[-1500:])
         assert "Traceback" not in bad.stderr and not (tmp_path / "bad.json").exists(), override
+
+
+def test_run_eval_module_examples_run():
+    import doctest
+
+    import torchrl_sherpa.training.run_eval as run_eval
+
+    result = doctest.testmod(run_eval, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted >= 4 and result.failed == 0, result

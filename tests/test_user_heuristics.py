@@ -116,3 +116,17 @@ def test_shipped_llm_example_loads_validates_and_succeeds(env):
 def test_module_path_source():
     h = load_heuristic("torchrl_sherpa.heuristics.strategies:PushHeuristic")
     assert h.num_conditions == 3
+
+
+def test_module_sources_missing_or_loaded_at_run_time(tmp_path, monkeypatch):
+    from torchrl_sherpa.heuristics.loading import check_heuristic_source
+
+    check_heuristic_source("__main__:Mine")  # a class of the user's own script: loaded, no spec (find_spec raises)
+    with pytest.raises(ValueError, match=r"no module 'no_such_package' can be imported here"):
+        check_heuristic_source("no_such_package.sub:Mine")  # located, not imported
+    with pytest.raises(ValueError, match=r"no module 'torchrl_sherpa\.no_such_sub' can be imported here"):
+        load_heuristic("torchrl_sherpa.no_such_sub:Mine")  # its top package exists: found when it is imported
+    (tmp_path / "needs_dep.py").write_text("import no_such_dependency_xyz\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ModuleNotFoundError, match="no_such_dependency_xyz"):  # the user's own import: its traceback
+        load_heuristic("needs_dep:Mine")

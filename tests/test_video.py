@@ -59,7 +59,7 @@ def test_record_cli_truncated_checkpoint_is_one_line(tiny_sweep, tmp_path):
 
 @pytest.mark.parametrize("kwargs,says", [
     ({"episodes": 0}, "episodes=0: must be an integer >= 1."),  # was numpy's "need at least one array to concatenate"
-    ({"fps": 0}, "fps=0: must be an integer >= 1."),  # was a video written at 0 frames per second
+    ({"fps": 0}, "fps=0: must be a number > 0."),  # was a video written at 0 frames per second
     ({"width": -5}, "width=-5: must be an integer >= 1 (or null)."),  # was the renderer's, naming no field
     ({"seed": -1}, "seed=-1: must be an integer >= 0."),  # was a traceback from the env's seeding
     ({"fmt": "avi"}, "format='avi': use mp4 or gif."),  # was refused only after every episode was rendered

@@ -20,8 +20,9 @@ class HeuristicValidationError(ValueError):
 
 def check_heuristic_source(source: str) -> None:
     """Checks the form of a ``heuristic.source`` without running any of its code: ``where:ClassName``,
-    where ``where`` ends in ``.py`` that the file exists, otherwise that its top-level package can be
-    found on the path (located, not imported). Raises ``ValueError`` or ``FileNotFoundError``.
+    where ``where`` ends in ``.py`` that the file exists, otherwise that its top-level package is
+    loaded or can be found on the path (located, not imported; a missing submodule shows only when
+    :func:`load_heuristic` imports it). Raises ``ValueError`` or ``FileNotFoundError``.
 
     Examples:
         >>> check_heuristic_source("torchrl_sherpa.heuristics.strategies:ReachHeuristic")
@@ -38,9 +39,20 @@ def check_heuristic_source(source: str) -> None:
     if where.endswith(".py"):
         if not Path(where).expanduser().resolve().is_file():
             raise FileNotFoundError(f"heuristic.source: no file {Path(where).expanduser().resolve()}.")
-    elif importlib.util.find_spec(where.split(".")[0]) is None:  # locates the top package, imports nothing
+    elif not _findable(where.split(".")[0]):
         raise ValueError(f"heuristic.source={source!r}: no module {where.split('.')[0]!r} can be imported here; "
                          "give a file ('path/to/file.py:ClassName') or an installed module.")
+
+
+def _findable(top: str) -> bool:
+    """A top-level module is loaded already (``__main__``, one made at run time) or can be located
+    on the path; this imports nothing."""
+    if top in sys.modules:
+        return True
+    try:
+        return importlib.util.find_spec(top) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def load_heuristic(source: str, **kwargs) -> TensorDictModuleBase:
@@ -63,7 +75,12 @@ def load_heuristic(source: str, **kwargs) -> TensorDictModuleBase:
         sys.modules[mod_name] = module
         spec.loader.exec_module(module)
     else:
-        module = importlib.import_module(where)
+        try:
+            module = importlib.import_module(where)
+        except ModuleNotFoundError as err:
+            if err.name is None or not (where == err.name or where.startswith(err.name + ".")):
+                raise  # the user's module imports something missing: its own traceback says what
+            raise ValueError(f"heuristic.source={source!r}: no module {err.name!r} can be imported here.") from None
     try:
         cls = getattr(module, name)
     except AttributeError:

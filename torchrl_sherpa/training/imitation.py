@@ -19,6 +19,7 @@ Examples:
 from __future__ import annotations
 
 import logging
+import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import List, Optional
@@ -120,7 +121,7 @@ def collect_task_demos(
     from torchrl_sherpa.training.labels import heuristic_id
 
     check_demo_dir_free(out)  # before any episode is played, not after
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+    if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
         raise DemoError(f"num_envs={num_envs!r}: use 1 or more.")
     if heuristic is None:
         heuristic = build_heuristic(task, variant, source, seed=seed)  # ValueError naming tasks / variants

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import numbers
 import os
 from pathlib import Path
 
@@ -41,7 +42,7 @@ def record_run(
         fmt: ``"mp4"`` or ``"gif"``.
         heuristic: ``"side"`` (actor | heuristic side by side), ``"separate"`` (two files),
             ``"none"`` (actor only).
-        fps: frames per second.
+        fps: frames per second (any number > 0, e.g. 29.97).
         width: width of each panel in pixels (``None``: the renderer's size).
         seed: reset seed of the first episode (eval envs of training use ``seed + 10_000``).
 
@@ -56,10 +57,12 @@ def record_run(
         raise ValueError(f"heuristic={heuristic!r}: use side, separate or none.")
     if fmt not in ("mp4", "gif"):
         raise ValueError(f"format={fmt!r}: use mp4 or gif.")
-    for name, value, low in (("episodes", episodes, 1), ("fps", fps, 1), ("width", width, 1), ("seed", seed, 0)):
+    if isinstance(fps, bool) or not isinstance(fps, numbers.Real) or not fps > 0:
+        raise ValueError(f"fps={fps!r}: must be a number > 0.")
+    for name, value, low in (("episodes", episodes, 1), ("width", width, 1), ("seed", seed, 0)):
         if name == "width" and value is None:
             continue
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
             raise ValueError(f"{name}={value!r}: must be an integer >= {low}" + (" (or null)." if name == "width" else "."))
     rundir = RunDir(run_dir)
     cfg = rundir.read_config()

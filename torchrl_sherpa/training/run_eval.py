@@ -21,6 +21,7 @@ import importlib.metadata
 import inspect
 import json
 import math
+import numbers
 import os
 import warnings
 from pathlib import Path
@@ -37,7 +38,7 @@ from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.methods import get_method, make_actor_and_losses
 from torchrl_sherpa.training.rundir import RunDir
 
-__all__ = ["evaluate_heuristic", "evaluate_run", "heuristic_cache_key", "load_actor"]
+__all__ = ["check_counts", "evaluate_heuristic", "evaluate_run", "heuristic_cache_key", "load_actor"]
 
 
 def _learned_run(run_dir: str | os.PathLike):
@@ -97,12 +98,14 @@ def load_actor(run_dir: str | os.PathLike, env, device: str = "cpu", checkpoint:
 
 def evaluate_heuristic(
     task: str, variant: str = "superior", episodes: int = 500, seed: int = 0, num_envs: int = 10,
-    source: str | None = None, outcomes_gamma: float | None = None,
+    source: str | None = None, outcomes_gamma: float | None = None, heuristic=None,
 ) -> dict:
     """Success of a task's heuristic over ``episodes`` seeded episodes, with a 95% interval.
 
     ``episodes`` is rounded up to a multiple of ``num_envs`` (every env plays whole rounds).
-    ``source`` loads user code (checked on a probe env, not on the evaluation env). With
+    ``source`` loads user code (checked on a probe env, not on the evaluation env); ``heuristic``,
+    one already built by :func:`~torchrl_sherpa.heuristics.build_heuristic` from the same
+    ``task``, ``variant`` and ``source``, is played instead of building it again. With
     ``outcomes_gamma`` set, the result also holds ``"outcomes"``: how the episodes went
     (:func:`~torchrl_sherpa.evaluation.summarize_outcomes` at that γ, and per-episode lists).
 
@@ -111,8 +114,9 @@ def evaluate_heuristic(
         >>> r["success"], r["variant"]
         (1.0, 'superior')
     """
-    _check_counts(episodes, num_envs)
-    heuristic = build_heuristic(task, variant, source, seed=seed)
+    check_counts(episodes, num_envs)
+    if heuristic is None:
+        heuristic = build_heuristic(task, variant, source, seed=seed)
     env = make_env(task, num_envs=num_envs, seed=seed)
     try:
         n = math.ceil(episodes / num_envs) * num_envs
@@ -124,10 +128,18 @@ def evaluate_heuristic(
             "milestone_names": _names(heuristic), **played.to_dict(outcomes=outcomes_gamma is not None)}
 
 
-def _check_counts(episodes, num_envs) -> None:
-    """A ``ValueError`` naming ``episodes`` or ``num_envs`` unless each is an integer >= 1."""
+def check_counts(episodes, num_envs) -> None:
+    """A ``ValueError`` naming ``episodes`` or ``num_envs`` unless each is an integer >= 1: what
+    :func:`evaluate_heuristic` and :func:`evaluate_run` check first.
+
+    Examples:
+        >>> check_counts(500, 10)
+        >>> check_counts(0, 10)
+        Traceback (most recent call last):
+        ValueError: episodes=0: must be an integer >= 1.
+    """
     for name, v in (("episodes", episodes), ("num_envs", num_envs)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
             raise ValueError(f"{name}={v!r}: must be an integer >= 1.")
 
 
@@ -253,7 +265,7 @@ def evaluate_run(
         >>> r["success"], r["ci95"]  # doctest: +SKIP
         (1.0, [0.839, 1.0])
     """
-    _check_counts(episodes, num_envs)
+    check_counts(episodes, num_envs)
     rundir, cfg = _learned_run(run_dir)
     task = cfg.env.task
     path = _checkpoint(rundir, checkpoint)
