@@ -125,8 +125,13 @@ def test_module_sources_missing_or_loaded_at_run_time(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match=r"no module 'no_such_package' can be imported here"):
         check_heuristic_source("no_such_package.sub:Mine")  # located, not imported
     with pytest.raises(ValueError, match=r"no module 'torchrl_sherpa\.no_such_sub' can be imported here"):
-        load_heuristic("torchrl_sherpa.no_such_sub:Mine")  # its top package exists: found when it is imported
+        check_heuristic_source("torchrl_sherpa.no_such_sub:Mine")  # its parent is imported: located at no cost
+    (tmp_path / "userpkg_q").mkdir()
+    (tmp_path / "userpkg_q" / "__init__.py").write_text("")
     (tmp_path / "needs_dep.py").write_text("import no_such_dependency_xyz\n")
     monkeypatch.syspath_prepend(str(tmp_path))
+    check_heuristic_source("userpkg_q.nosuch:Mine")  # its parent not imported yet: not run to check
+    with pytest.raises(ValueError, match=r"no module 'userpkg_q\.nosuch' can be imported here"):
+        load_heuristic("userpkg_q.nosuch:Mine")  # found when it is imported
     with pytest.raises(ModuleNotFoundError, match="no_such_dependency_xyz"):  # the user's own import: its traceback
         load_heuristic("needs_dep:Mine")

@@ -21,8 +21,9 @@ class HeuristicValidationError(ValueError):
 def check_heuristic_source(source: str) -> None:
     """Checks the form of a ``heuristic.source`` without running any of its code: ``where:ClassName``,
     where ``where`` ends in ``.py`` that the file exists, otherwise that its top-level package is
-    loaded or can be found on the path (located, not imported; a missing submodule shows only when
-    :func:`load_heuristic` imports it). Raises ``ValueError`` or ``FileNotFoundError``.
+    loaded or can be found on the path (located, not imported), and the module too when its parent
+    package is imported already; a missing submodule of a package not yet imported shows when
+    :func:`load_heuristic` imports it. Raises ``ValueError`` or ``FileNotFoundError``.
 
     Examples:
         >>> check_heuristic_source("torchrl_sherpa.heuristics.strategies:ReachHeuristic")
@@ -39,18 +40,23 @@ def check_heuristic_source(source: str) -> None:
     if where.endswith(".py"):
         if not Path(where).expanduser().resolve().is_file():
             raise FileNotFoundError(f"heuristic.source: no file {Path(where).expanduser().resolve()}.")
-    elif not _findable(where.split(".")[0]):
-        raise ValueError(f"heuristic.source={source!r}: no module {where.split('.')[0]!r} can be imported here; "
-                         "give a file ('path/to/file.py:ClassName') or an installed module.")
+    else:
+        parent = where.rpartition(".")[0]
+        # the top package, and the module itself where its parent is imported already (no new code runs)
+        for module in (where.split(".")[0],) + ((where,) if parent in sys.modules else ()):
+            if not _findable(module):
+                raise ValueError(f"heuristic.source={source!r}: no module {module!r} can be imported here; "
+                                 "give a file ('path/to/file.py:ClassName') or an installed module.")
 
 
-def _findable(top: str) -> bool:
-    """A top-level module is loaded already (``__main__``, one made at run time) or can be located
-    on the path; this imports nothing."""
-    if top in sys.modules:
+def _findable(module: str) -> bool:
+    """A module is loaded already (``__main__``, one made at run time) or can be located on the
+    path. Nothing new is imported for a top-level module, nor for a submodule whose parent is
+    imported already (the only ones this is asked about)."""
+    if module in sys.modules:
         return True
     try:
-        return importlib.util.find_spec(top) is not None
+        return importlib.util.find_spec(module) is not None
     except (ImportError, ValueError):
         return False
 
