@@ -18,7 +18,9 @@ from torchrl_sherpa.episodes import EpisodeStager
 from torchrl_sherpa.heuristics import make_heuristic
 from torchrl_sherpa.relay import ACTOR, HEURISTIC, RelayPolicy
 from torchrl_sherpa.replay import SourceSplitReplayBuffer, make_source_buffers
-from torchrl_sherpa.returns import MC_RETURN_KEY, MCBoundTD0Estimator, SegmentReturns, add_mc_bound, segment_returns
+from torchrl_sherpa.returns import (
+    MC_RETURN_KEY, MCBoundTD0Estimator, SegmentReturns, add_mc_bound, add_target_clip, segment_returns,
+)
 from torchrl_sherpa.objectives import FusedSACLoss
 from torchrl_sherpa.screening import first_reach
 from torchrl_sherpa.sweep import method_label_yaml, parse_method_label
@@ -48,6 +50,7 @@ def test_method_sherpa_defaults_are_the_papers_reading():
     assert cfg.preset is None and config_label(cfg) == "sherpa"
     assert cfg.relay.num_segments == 2 and cfg.relay.switch_horizon is None  # t_s ~ U(1, l-1)
     assert cfg.value.mc_bound == "off" and cfg.optim.autocast == "off" and cfg.value.n_step == 1
+    assert not cfg.value.target_clip
     assert cfg.her.split_relabel == "off"
     assert cfg.network.num_critics == 2 and not cfg.network.critic_layer_norm
     assert cfg.optim.target_update == "auto" and cfg.optim.hard_update_interval == 128  # hard/128 for sherpa
@@ -200,6 +203,42 @@ def test_the_bound_raises_a_sac_target_to_the_segment_return():
         add_mc_bound(loss)  # already bounded: not a plain TD(0) estimator any more
 
 
+def _targets_with_target_critic_at(loss, td, value: float) -> torch.Tensor:
+    """The TD targets of ``td`` when the target critics' output bias is ``value`` (a critic far
+    outside every return, as a diverged one is)."""
+    params = loss.target_qvalue_network_params
+    last_bias = [k for k in params.keys(True, True) if k[-1] == "bias"][-1]
+    params.get(last_bias).data.fill_(value)
+    torch.manual_seed(0)
+    return loss._compute_target_v2(td.clone())
+
+
+def test_target_clip_holds_a_diverged_critics_targets_in_the_return_range():
+    env = make_env("FetchReach-v4")
+    td = env.rollout(4, break_when_any_done=False)
+    clipped_cfg = make_config(["network.hidden=[8]", "network.obs_norm=false", "value.target_clip=true", "optim.gamma=0.95"])
+    validate_config(clipped_cfg)
+    _, clipped, _, _ = make_actor_and_losses(clipped_cfg, env)
+    _, plain, _, _ = make_actor_and_losses(make_config(["network.hidden=[8]", "network.obs_norm=false", "optim.gamma=0.95"]), env)
+    assert clipped.value_estimator.clip == (-20.0, 0.0) and type(plain.value_estimator) is TD0Estimator
+    for value, edge in ((1e4, 0.0), (-1e4, -20.0)):
+        assert _targets_with_target_critic_at(plain, td, value).abs().min() > 1000  # unclipped: far outside
+        y = _targets_with_target_critic_at(clipped, td, value)
+        assert torch.equal(y, torch.full_like(y, edge))
+    inside = _targets_with_target_critic_at(clipped, td, -5.0)  # within [-20, 0]: untouched by the clamp
+    clipped.value_estimator.clip = None
+    assert torch.equal(inside, _targets_with_target_critic_at(clipped, td, -5.0)) and (inside > -20).all() and (inside < 0).all()
+    clipped.value_estimator.clip = (-20.0, 0.0)
+    assert torch.isfinite(clipped(td)["loss_qvalue"])
+    # with the MC bound too: both apply (the bound first), whichever lever a preset lists first
+    both = make_config(["network.hidden=[8]", "network.obs_norm=false", "value.target_clip=true", "value.mc_bound=heuristic",
+                        "phase_reward=true", "optim.gamma=0.9"])
+    _, loss, _, _ = make_actor_and_losses(both, env)
+    assert type(loss.value_estimator) is MCBoundTD0Estimator and loss.value_estimator.clip == (-10.0, 10.0)
+    with pytest.raises(ValueError, match="low=0.0 must be below high=0.0"):
+        add_target_clip(plain, 0.0, 0.0)
+
+
 def test_split_relabel_copies_actor_rows_with_future_goals_and_task_rewards():
     from torchrl_sherpa.training.levers import split_episode_fn
 
@@ -278,6 +317,9 @@ def test_critic_layer_norm_and_the_redq_ensemble():
     (["value.n_step=3", "network.num_critics=3"], "value.n_step"),
     (["value.n_step_rows=some"], "value.n_step_rows"),
     (["value.n_step=0"], "value.n_step"),
+    (["method=rlingua", "value.target_clip=true"], r"value\.target_clip clamps SAC's TD\(0\) target; rlingua trains TD3"),
+    (["method=bc", "value.target_clip=true"], r"value\.target_clip"),
+    (["value.target_clip=true", "value.reward_ceiling=-2"], r"value\.reward_floor < value\.reward_ceiling"),
 ])
 def test_bad_lever_values_are_refused_naming_the_field(overrides, match):
     with pytest.raises(ValueError, match=match):
@@ -404,6 +446,7 @@ def test_soft_target_preset_is_half_utd_with_the_baselines_target_update():
     ["network.num_critics=3", "network.critic_layer_norm=true", "optim.autocast=bf16", "replay_buffer.batch_size=16"],
     ["her.split_relabel=actor", "value.mc_bound=all"],
     ["value.n_step=3", "value.mc_bound=heuristic"],
+    ["value.target_clip=true", "phase_reward=true"],
 ])
 def test_levers_run_end_to_end(tmp_path, overrides):
     summary = train(make_config([*TINY, *overrides]), tmp_path)

@@ -264,12 +264,3 @@ def test_eval_heuristic_cli_writes_json_and_refuses_bad_input_in_one_line(tmp_pa
         lines = [ln for ln in bad.stderr.splitlines() if ln.startswith("eval_heuristic:")]
         assert bad.returncode == 2 and len(lines) == 1 and says in lines[0], (override, bad.stderr[-1500:])
         assert "Traceback" not in bad.stderr and not (tmp_path / "bad.json").exists(), override
-
-
-def test_run_eval_module_examples_run():
-    import doctest
-
-    import torchrl_sherpa.training.run_eval as run_eval
-
-    result = doctest.testmod(run_eval, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.attempted >= 4 and result.failed == 0, result

@@ -21,7 +21,10 @@ under.
   (``value.n_step``), for TorchRL's TD(0) estimator's ``steps_to_next_obs``;
 * :class:`MCBoundTD0Estimator` is TorchRL's TD(0) estimator with the ``max``; :func:`add_mc_bound`
   puts it into a loss (``SACLoss``, ``REDQLoss``: any loss whose target goes through
-  ``value_estimator.value_estimate``).
+  ``value_estimator.value_estimate``);
+* :func:`add_target_clip` clamps the same targets to the range every return lies in,
+  ``[r_min, r_max] / (1 - γ)`` (``value.target_clip``, another departure), a guard against a
+  critic that diverges.
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ from torchrl.objectives.value import TD0Estimator
 
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
 
-__all__ = ["MC_RETURN_KEY", "MCBoundTD0Estimator", "NStepSegments", "SegmentReturns", "add_mc_bound", "segment_returns"]
+__all__ = ["MC_RETURN_KEY", "MCBoundTD0Estimator", "NStepSegments", "SegmentReturns", "add_mc_bound", "add_target_clip",
+           "segment_returns"]
 
 #: where :class:`SegmentReturns` writes the bound (under ``"next"``, which every loss keeps)
 MC_RETURN_KEY = ("next", "mc_return")
@@ -136,7 +140,8 @@ class SegmentReturns:
 
 
 class MCBoundTD0Estimator(TD0Estimator):
-    """TorchRL's TD(0) target, bounded below by ``bound_key`` row by row: ``max(y, G)``.
+    """TorchRL's TD(0) target, bounded below by ``bound_key`` row by row: ``max(y, G)``, and
+    with ``clip=(low, high)`` clamped to the range every return lies in (``value.target_clip``).
 
     Rows without a bound carry ``-inf`` (or lack the key: then the target is TD(0)'s own).
 
@@ -151,23 +156,31 @@ class MCBoundTD0Estimator(TD0Estimator):
         ...                           "mc_return": torch.tensor([[-2.0], [float("-inf")]])}}, [2])
         >>> est.value_estimate(td).flatten().tolist()  # -1 + 0.5 * -10 = -6, bounded to -2 in row 0
         [-2.0, -6.0]
+        >>> est.clip = (-2.0, 0.0)  # rewards in [-1, 0], gamma 0.5: every return is in [-2, 0]
+        >>> del td["next", "mc_return"]
+        >>> est.value_estimate(td).flatten().tolist()
+        [-2.0, -2.0]
     """
 
-    def __init__(self, *args, bound_key: NestedKey = MC_RETURN_KEY, **kwargs) -> None:
+    def __init__(self, *args, bound_key: NestedKey = MC_RETURN_KEY, clip: tuple[float, float] | None = None,
+                 **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.bound_key = bound_key
+        self.clip = clip
         #: the share of bounded targets that the bound raised, in the last call (a diagnostic)
         self.last_raised = 0.0
 
     def value_estimate(self, tensordict: TensorDictBase, *args, **kwargs) -> torch.Tensor:
         target = super().value_estimate(tensordict, *args, **kwargs)
         bound = tensordict.get(self.bound_key, None)
-        if bound is None:
-            return target
-        bound = bound.reshape(target.shape).to(target.dtype)
-        raised = bound > target
-        self.last_raised = float(raised.float().mean()) if raised.numel() else 0.0
-        return torch.where(raised, bound, target)
+        if bound is not None:
+            bound = bound.reshape(target.shape).to(target.dtype)
+            raised = bound > target
+            self.last_raised = float(raised.float().mean()) if raised.numel() else 0.0
+            target = torch.where(raised, bound, target)
+        if self.clip is not None:
+            target = target.clamp(self.clip[0], self.clip[1])
+        return target
 
 
 def add_mc_bound(loss: LossModule, bound_key: NestedKey = MC_RETURN_KEY) -> LossModule:
@@ -188,6 +201,32 @@ def add_mc_bound(loss: LossModule, bound_key: NestedKey = MC_RETURN_KEY) -> Loss
                               deactivate_vmap=getattr(old, "deactivate_vmap", False))
     new.set_keys(**{k: v for k, v in asdict(old.tensor_keys).items() if v is not None})
     loss._value_estimator = new
+    return loss
+
+
+def add_target_clip(loss: LossModule, low: float, high: float) -> LossModule:
+    """Clamps ``loss``'s TD(0) targets to ``[low, high]`` (``value.target_clip``; a departure from
+    the paper): with rewards in ``[r_min, r_max]`` and ``0 <= gamma < 1`` every return lies in
+    ``[r_min, r_max] / (1 - gamma)``, so a target outside it can only come from a critic that has
+    left the values it could ever be right about. Keeps an MC bound already added (call
+    :func:`add_mc_bound` first when both are wanted: it replaces a plain TD(0) estimator only).
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> from torchrl_sherpa.training.factories import make_sac_actor, make_qvalue, make_sac_loss
+        >>> env = make_env("FetchReach-v4")
+        >>> loss = add_target_clip(make_sac_loss(make_sac_actor(env, (8,)), make_qvalue(env, (8,)), gamma=0.95), -20.0, 0.0)
+        >>> type(loss.value_estimator).__name__, loss.value_estimator.clip
+        ('MCBoundTD0Estimator', (-20.0, 0.0))
+    """
+    if not low < high:
+        raise ValueError(f"add_target_clip: low={low} must be below high={high}.")
+    if type(loss.value_estimator) is TD0Estimator:
+        add_mc_bound(loss)  # rows without a stored return keep TD(0)'s own target
+    if not isinstance(loss.value_estimator, MCBoundTD0Estimator):
+        raise TypeError(f"add_target_clip clamps a TD(0) target; {type(loss).__name__} uses "
+                        f"{type(loss.value_estimator).__name__}.")
+    loss.value_estimator.clip = (float(low), float(high))
     return loss
 
 

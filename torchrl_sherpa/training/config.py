@@ -78,6 +78,9 @@ class ValueConfig:
     reward_floor: float = -1.0  #: the smallest reward of a step (the bound's tail is floor / (1 - gamma))
     n_step: int = _r(1, 1)  #: 1 (paper) | n: n-step targets cut at segment and episode ends
     n_step_rows: str = "all"  #: all | heuristic | actor: the rows that take n-step targets
+    #: clamp TD targets to [reward_floor, reward_ceiling (+1 with phase rewards)] / (1 - gamma)
+    target_clip: bool = False
+    reward_ceiling: float = 0.0  #: the largest env reward of a step (sparse goal rewards: 0)
 
 
 @dataclass

@@ -11,6 +11,9 @@ field                            what it changes
                                  (:mod:`torchrl_sherpa.returns`)
 ``value.n_step``                 n-step targets (TD(0) with ``γ^k``) cut where a segment or an
                                  episode ends, on ``value.n_step_rows`` (all | heuristic | actor)
+``value.target_clip``            TD targets clamped to ``[floor, ceiling] / (1 - γ)``
+                                 (``value.reward_floor``, ``value.reward_ceiling``, +1 on the
+                                 ceiling with phase rewards, which pay at most 1 a step)
 ``her.split_relabel``            ``off`` | ``actor`` | ``all``: hindsight future-goal copies of
                                  those rows stored beside them, keeping the exact split
                                  (:class:`~torchrl_sherpa.her.StoredFutureGoals`)
@@ -53,12 +56,12 @@ from torchrl.envs.utils import ExplorationType
 
 from torchrl_sherpa.her import StoredFutureGoals, make_goal_reward_fn
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
-from torchrl_sherpa.returns import MC_RETURN_KEY, NStepSegments, SegmentReturns, add_mc_bound
+from torchrl_sherpa.returns import MC_RETURN_KEY, NStepSegments, SegmentReturns, add_mc_bound, add_target_clip
 from torchrl_sherpa.training.factories import make_sac_loss
 
 __all__ = [
     "BCConfig", "PRESET_DIR", "load_preset", "preset_names", "AUTOCAST_DTYPES", "MC_BOUND_SOURCES", "autocast_dtype", "check_levers", "make_sac_family_loss",
-    "split_extra_keys", "split_episode_fn", "measure_switch_horizon", "uses_redq",
+    "split_extra_keys", "split_episode_fn", "measure_switch_horizon", "target_clip_range", "uses_redq",
 ]
 
 log = logging.getLogger(__name__)
@@ -137,6 +140,13 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
                              "no longer matches the target's reward.")
         if not 0.0 <= cfg.optim.gamma < 1.0:
             raise ValueError(f"value.mc_bound needs optim.gamma < 1 (its tail is reward_floor / (1 - gamma)); got {cfg.optim.gamma}.")
+    if cfg.value.target_clip:
+        if method.make_loss is not None or method.agent_kind(cfg) != "sac":
+            raise ValueError(f"value.target_clip clamps SAC's TD(0) target; {method.name} trains "
+                             f"{method.agent_kind(cfg).upper()}.")
+        if not 0.0 <= cfg.optim.gamma < 1.0 or not cfg.value.reward_floor < cfg.value.reward_ceiling:
+            raise ValueError(f"value.target_clip needs optim.gamma < 1 (got {cfg.optim.gamma}) and value.reward_floor "
+                             f"< value.reward_ceiling (got {cfg.value.reward_floor}, {cfg.value.reward_ceiling}).")
     if cfg.her.split_relabel != "off":
         if not split:
             raise ValueError(f"her.split_relabel={cfg.her.split_relabel!r} relabels inside the D_H/D_RL split "
@@ -198,7 +208,26 @@ def make_sac_family_loss(cfg: DictConfig, actor, qvalue) -> LossModule:
                              fused=cfg.compile.fused in (True, "auto"))
     if cfg.value.mc_bound != "off":
         add_mc_bound(loss)
+    if cfg.value.target_clip:
+        add_target_clip(loss, *target_clip_range(cfg))
     return loss
+
+
+def target_clip_range(cfg: DictConfig) -> tuple[float, float]:
+    """``[reward_floor, reward_ceiling] / (1 - γ)``, the ceiling raised by 1 with phase rewards
+    (their conditions are mutually exclusive, so at most one pays on a step): the range of every
+    discounted return, which ``value.target_clip`` clamps the TD targets to.
+
+    Examples:
+        >>> from torchrl_sherpa.training.config import make_config
+        >>> target_clip_range(make_config(["optim.gamma=0.95"]))
+        (-20.0, 0.0)
+        >>> target_clip_range(make_config(["optim.gamma=0.95", "phase_reward=true"]))
+        (-20.0, 20.0)
+    """
+    scale = 1.0 / (1.0 - float(cfg.optim.gamma))
+    ceiling = float(cfg.value.reward_ceiling) + (1.0 if cfg.phase_reward else 0.0)
+    return round(float(cfg.value.reward_floor) * scale, 9), round(ceiling * scale, 9)
 
 
 def split_episode_fn(cfg: DictConfig, generator: torch.Generator | None = None):
