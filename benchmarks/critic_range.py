@@ -4,13 +4,16 @@ With rewards in ``[r_min, r_max]`` and discount ``γ < 1`` every discounted retu
 ``[r_min, r_max] / (1 - γ)`` (``[-20, 0]`` for the −1/0 goal rewards at γ 0.95; the ceiling +1
 per step with phase rewards). A critic whose values leave that range has diverged: its targets
 feed on themselves. This loads a checkpoint's critics and its D_H / D_RL buffers and prints, per
-buffer, the mean and max of each critic's Q(s, a) over sampled rows and the share of rows above
-and below the range:
+buffer, the mean, min and max of each critic's Q(s, a) over sampled rows and the share of rows
+above and below the range. A few units below the floor is common in a healthy critic (function
+approximation: SHERPA+PR's PandaStack seed 1 reaches −24 against −20); divergence shows above
+the ceiling, with a critic loss that grows:
 
     python benchmarks/critic_range.py --run <run dir> [--checkpoint <run dir>/checkpoints/ckpt_...]
 
 Used on FetchStack-v0's ``sherpa-seg5@half_utd`` seed 1 (session 45), whose in-run success fell
-from 75% to 0%: at 200,000 env steps its critics valued D_H rows at +4.4 on average, up to 4,213.
+from 75% to 0%: at 200,000 env steps its critics valued D_H rows at +4.4 on average, up to 4,213,
+23% of them above 0.
 ``value.target_clip`` (``+preset=target_clip_half_utd``) clamps the targets to the range.
 """
 
@@ -63,6 +66,7 @@ def main() -> None:
         rows = data[torch.randint(0, data.shape[0], (args.rows,), generator=g)]
         q = critic_values(base, rows)
         print(f"  {part}: {data.shape[0]} rows; Q mean {[round(float(x), 2) for x in q.mean(-1)]}, "
+              f"min {[round(float(x), 1) for x in q.min(-1).values]}, "
               f"max {[round(float(x), 1) for x in q.max(-1).values]}; share above {high:g} "
               f"{[round(float(x), 3) for x in (q > high).float().mean(-1)]}, below {low:g} "
               f"{[round(float(x), 3) for x in (q < low).float().mean(-1)]}")
