@@ -318,7 +318,7 @@ def test_critic_layer_norm_and_the_redq_ensemble():
     (["value.n_step_rows=some"], "value.n_step_rows"),
     (["value.n_step=0"], "value.n_step"),
     (["method=rlingua", "value.target_clip=true"], r"value\.target_clip clamps SAC's TD\(0\) target; rlingua trains TD3"),
-    (["method=bc", "value.target_clip=true"], r"value\.target_clip"),
+    (["method=bc", "value.target_clip=true"], r"value\.target_clip clamps SAC's TD\(0\) target; bc has a loss of its own"),
     (["value.target_clip=true", "value.reward_ceiling=-2"], r"value\.reward_floor < value\.reward_ceiling"),
 ])
 def test_bad_lever_values_are_refused_naming_the_field(overrides, match):

@@ -142,8 +142,8 @@ def check_levers(cfg: DictConfig, method, split: bool) -> None:
             raise ValueError(f"value.mc_bound needs optim.gamma < 1 (its tail is reward_floor / (1 - gamma)); got {cfg.optim.gamma}.")
     if cfg.value.target_clip:
         if method.make_loss is not None or method.agent_kind(cfg) != "sac":
-            raise ValueError(f"value.target_clip clamps SAC's TD(0) target; {method.name} trains "
-                             f"{method.agent_kind(cfg).upper()}.")
+            what = "has a loss of its own" if method.make_loss is not None else f"trains {method.agent_kind(cfg).upper()}"
+            raise ValueError(f"value.target_clip clamps SAC's TD(0) target; {method.name} {what}.")
         if not 0.0 <= cfg.optim.gamma < 1.0 or not cfg.value.reward_floor < cfg.value.reward_ceiling:
             raise ValueError(f"value.target_clip needs optim.gamma < 1 (got {cfg.optim.gamma}) and value.reward_floor "
                              f"< value.reward_ceiling (got {cfg.value.reward_floor}, {cfg.value.reward_ceiling}).")
