@@ -28,6 +28,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import HERReplayBuffer, LazyTensorStorage
 
+from torchrl_sherpa.counts import is_count
 from torchrl_sherpa.episodes import EpisodeStager
 from torchrl_sherpa.envs import POLICY_OBS_KEY
 from torchrl_sherpa.replay import TrainerReplay
@@ -180,7 +181,7 @@ class HERReplay(TrainerReplay):
         learning_starts: int = 0,
         done_key=("next", "done"),
     ) -> None:
-        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        if not is_count(batch_size):
             raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}.")
         self.buffer = buffer
         self.batch_size = batch_size

@@ -14,13 +14,13 @@ is :class:`~torchrl_sherpa.injection.StepwiseInjectionPolicy`.
 from __future__ import annotations
 
 import logging
-import numbers
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Composite, Unbounded
 
+from torchrl_sherpa.counts import is_count
 from torchrl_sherpa.mixing import ACTOR, HEURISTIC, HeuristicOutputError, MixingPolicy
 
 __all__ = ["ACTOR", "HEURISTIC", "HeuristicOutputError", "RelayPolicy", "draw_switch_points"]
@@ -116,9 +116,9 @@ class RelayPolicy(MixingPolicy):
         switches_key="relay_switches",
         first_key="relay_first",
     ) -> None:
-        if isinstance(num_segments, bool) or not isinstance(num_segments, numbers.Integral) or num_segments < 1:
+        if not is_count(num_segments):
             raise ValueError(f"num_segments must be an integer >= 1, got {num_segments!r}.")
-        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, numbers.Integral) or max_episode_steps < 1:
+        if not is_count(max_episode_steps):
             raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}.")
         if max_episode_steps < 2 and num_segments > 1:
             raise ValueError(f"max_episode_steps={max_episode_steps}: an episode needs at least 2 steps to be split "

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numbers
 from typing import Any, Callable, Sequence
 
 import torch
@@ -11,6 +10,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer, TensorStorag
 from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.data.replay_buffers.storages import _collate_id
 
+from torchrl_sherpa.counts import is_count
 from torchrl_sherpa.episodes import EpisodeStager
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
 
@@ -27,7 +27,7 @@ def make_source_buffers(
         >>> len(d_h), len(d_rl)
         (0, 0)
     """
-    if isinstance(capacity, bool) or not isinstance(capacity, numbers.Integral) or capacity < 1:
+    if not is_count(capacity):
         raise ValueError(f"capacity must be an integer >= 1 (rows per buffer), got {capacity!r}.")
     out = []
     for _ in range(2):
@@ -237,7 +237,7 @@ class SourceSplitReplayBuffer(TrainerReplay):
 
     @staticmethod
     def _check_batch_size(batch_size: int) -> int:
-        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 2:
+        if not is_count(batch_size, 2):
             raise ValueError(f"batch_size must be an integer >= 2, got {batch_size!r}.")
         if batch_size % 2:
             raise ValueError(

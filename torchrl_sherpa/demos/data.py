@@ -17,6 +17,7 @@ from torchrl.data.replay_buffers import RandomSampler
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 
+from torchrl_sherpa.counts import is_count
 from torchrl_sherpa.evaluation import _rounds, episode_successes
 from torchrl_sherpa.relay import ACTOR, HEURISTIC
 
@@ -127,7 +128,7 @@ def collect_demos(
     """
     from torchrl_sherpa.envs import task_spec
 
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+    if not is_count(episodes):
         raise DemoError(f"episodes={episodes!r}: ask for at least one successful episode.")
     if random_episodes < 0:
         raise DemoError(f"random_episodes={random_episodes!r}: use 0 or more.")

@@ -19,7 +19,6 @@ Examples:
 from __future__ import annotations
 
 import logging
-import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import List, Optional
@@ -29,6 +28,7 @@ from omegaconf import DictConfig
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from torchrl_sherpa.counts import is_count
 from torchrl_sherpa.demos import (
     DemoError, DemoReplay, check_demo_dir_free, collect_demos, demo_buffer, load_demos, load_manifest, observation_layout,
     save_demos,
@@ -121,7 +121,7 @@ def collect_task_demos(
     from torchrl_sherpa.training.labels import heuristic_id
 
     check_demo_dir_free(out)  # before any episode is played, not after
-    if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
+    if not is_count(num_envs):
         raise DemoError(f"num_envs={num_envs!r}: use 1 or more.")
     if heuristic is None:
         heuristic = build_heuristic(task, variant, source, seed=seed)  # ValueError naming tasks / variants

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from torchrl_sherpa.counts import is_count
 from torchrl_sherpa.envs import task_spec
 from torchrl_sherpa.training.labels import config_label
 from torchrl_sherpa.training.methods import get_method
@@ -62,7 +63,7 @@ def record_run(
     for name, value, low in (("episodes", episodes, 1), ("width", width, 1), ("seed", seed, 0)):
         if name == "width" and value is None:
             continue
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
+        if not is_count(value, low):
             raise ValueError(f"{name}={value!r}: must be an integer >= {low}" + (" (or null)." if name == "width" else "."))
     rundir = RunDir(run_dir)
     cfg = rundir.read_config()

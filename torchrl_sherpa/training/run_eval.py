@@ -21,13 +21,13 @@ import importlib.metadata
 import inspect
 import json
 import math
-import numbers
 import os
 import warnings
 from pathlib import Path
 
 from torchrl.envs.utils import ExplorationType
 
+from torchrl_sherpa.counts import is_count
 from torchrl_sherpa import evaluation as evaluation_module
 from torchrl_sherpa.checkpoint import load_checkpoint
 from torchrl_sherpa.envs import make_env, task_spec
@@ -139,7 +139,7 @@ def check_counts(episodes, num_envs) -> None:
         ValueError: episodes=0: must be an integer >= 1.
     """
     for name, v in (("episodes", episodes), ("num_envs", num_envs)):
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
+        if not is_count(v):
             raise ValueError(f"{name}={v!r}: must be an integer >= 1.")
 
 
