@@ -24,21 +24,11 @@ import argparse
 import torch
 
 from torchrl_sherpa.checkpoint import load_checkpoint
+from torchrl_sherpa.critics import OUTSIDE_MARGIN, critic_values, range_stats
 from torchrl_sherpa.envs import make_env
 from torchrl_sherpa.training.levers import target_clip_range
 from torchrl_sherpa.training.methods import make_actor_and_losses
 from torchrl_sherpa.training.run_eval import _checkpoint, _learned_run, _loss_state
-
-
-def critic_values(loss, rows) -> torch.Tensor:
-    """Each critic's Q(s, a) on ``rows``, ``[num_critics, B]``."""
-    net, params = loss.qvalue_network, loss.qvalue_network_params
-    out = []
-    with torch.no_grad():
-        for i in range(params.batch_size[0]):
-            with params[i].to_module(net):
-                out.append(net(rows.select(*net.in_keys, strict=False).clone())["state_action_value"].reshape(-1))
-    return torch.stack(out)
 
 
 def main() -> None:
@@ -65,11 +55,12 @@ def main() -> None:
             continue
         rows = data[torch.randint(0, data.shape[0], (args.rows,), generator=g)]
         q = critic_values(base, rows)
-        print(f"  {part}: {data.shape[0]} rows; Q mean {[round(float(x), 2) for x in q.mean(-1)]}, "
-              f"min {[round(float(x), 1) for x in q.min(-1).values]}, "
-              f"max {[round(float(x), 1) for x in q.max(-1).values]}; share above {high:g} "
-              f"{[round(float(x), 3) for x in (q > high).float().mean(-1)]}, below {low:g} "
-              f"{[round(float(x), 3) for x in (q < low).float().mean(-1)]}")
+        per = [range_stats(qi, low, high) for qi in q]
+        show = lambda k, nd: [round(p[k], nd) for p in per]  # noqa: E731
+        print(f"  {part}: {data.shape[0]} rows; Q mean {show('q_mean', 2)}, min {show('q_min', 1)}, "
+              f"max {show('q_max', 1)}; share above {high:g} {show('share_above', 3)}, below {low:g} "
+              f"{show('share_below', 3)}, more than {OUTSIDE_MARGIN * (high - low):g} past an edge "
+              f"{show('share_outside', 3)}")
 
 
 if __name__ == "__main__":

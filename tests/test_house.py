@@ -243,7 +243,8 @@ def test_training_metrics_are_logged(tmp_path):
            for p in scalars.rglob("*.csv")}  # the CSV logger files "a/b" as scalars/a/b.csv
     for name in ("train/heuristic_share", "train/episode_return", "train/success", "train/buffer_d_h",
                  "train/buffer_d_rl", "train/updates", "time/env_steps_per_s", "time/updates_per_s",
-                 "eval/heuristic_success", "eval/success"):
+                 "eval/heuristic_success", "eval/success", "critic/q_mean", "critic/q_max", "critic/share_outside",
+                 "critic/q_mean_heuristic", "critic/q_mean_actor"):
         assert name in got, (name, sorted(got))
     flat = {k.replace("/", "_"): v for k, v in got.items()}
     share = [float(v) for _, v in flat["train_heuristic_share"]]
@@ -251,6 +252,7 @@ def test_training_metrics_are_logged(tmp_path):
     updates = [float(v) for _, v in flat["train_updates"]]
     assert updates[0] == 0.0 and updates[-1] <= summary["updates"]  # warm-up batches ran no update
     assert {float(v) for _, v in flat["eval_heuristic_success"]} == {summary["heuristic_success"] / 100}
+    assert summary["critic_outside_frame"] is None  # a fresh critic near 0, far from 10 past [-20, 0]
     returns = [float(v) for _, v in flat["train_episode_return"]]
     assert all(-50.0 <= r <= 0.0 for r in returns)  # FetchReach: -1 per step not at the goal, 50 steps
 

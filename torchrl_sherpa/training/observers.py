@@ -1,9 +1,11 @@
-"""Trainer hooks that only observe: eval videos (:class:`VideoHook`) and training metrics
-(:class:`TrainMetrics`) for the run's logger."""
+"""Trainer hooks that only observe: eval videos (:class:`VideoHook`), training metrics
+(:class:`TrainMetrics`) for the run's logger, and the critics' values against the return range
+(:class:`CriticRange`)."""
 
 from __future__ import annotations
 
 import atexit
+import logging
 import time
 from pathlib import Path
 
@@ -11,11 +13,16 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.trainers import Trainer
 
+from torchrl_sherpa.critics import OUTSIDE_MARGIN, critic_values, range_stats
 from torchrl_sherpa.envs import task_spec
+from torchrl_sherpa.relay import ACTOR, HEURISTIC
 from torchrl_sherpa.training.hooks import EvalHook
+from torchrl_sherpa.training.levers import target_clip_range
 from torchrl_sherpa.video import caption, make_render_env, render_episode, resize, write_video
 
-__all__ = ["TrainMetrics", "VideoHook"]
+__all__ = ["CriticRange", "TrainMetrics", "VideoHook", "attach_observers"]
+
+log = logging.getLogger(__name__)
 
 
 class VideoHook:
@@ -162,3 +169,103 @@ class TrainMetrics:
         for k, v in scalars.items():
             self.logger.log_scalar(k, v, step=int(frames))
         self._reset_window()
+
+
+class CriticRange:
+    """The critics' values on the latest update's batch against the range every return lies in.
+
+    Every ``every_frames`` collected frames, after the batch's updates (``post_steps_log``), the
+    loss's critics value the rows the last update trained on (kept by ``post_optim_log``: no
+    extra sample, so the replay's random draws are those of a run without it) and the run's
+    logger gets ``critic/q_mean``, ``critic/q_min``, ``critic/q_max``, ``critic/share_above``,
+    ``critic/share_below`` and ``critic/share_outside`` (:func:`~torchrl_sherpa.critics.range_stats`,
+    over all critics and rows), and ``critic/q_mean_heuristic`` / ``critic/q_mean_actor`` where the
+    rows carry ``relay_source``. The first time more than ``warn_share`` of the values lie more than
+    half the range's width past an edge, :attr:`first_outside` takes the frame and a warning names
+    it: the critic has likely diverged (``value.target_clip=true`` clamps its targets). Healthy
+    FetchStack and PandaStack critics at 200,000 env steps have none there; the one diverged
+    FetchStack critic measured had 13–17%.
+
+    Args:
+        loss: the run's SAC-family loss (``qvalue_network`` with stacked ``qvalue_network_params``).
+        low, high: the return range (:func:`~torchrl_sherpa.training.levers.target_clip_range`).
+        every_frames: frames between two measurements (``logger.log_interval``).
+        logger: a torchrl logger, or ``None`` (the warning and :attr:`first_outside` still work).
+        warn_share: the share of values outside that counts as left.
+
+    Examples:
+        >>> from torchrl_sherpa.envs import make_env
+        >>> from torchrl_sherpa.training.factories import make_qvalue, make_sac_actor, make_sac_loss
+        >>> env = make_env("FetchReach-v4")
+        >>> loss = make_sac_loss(make_sac_actor(env, (32,)), make_qvalue(env, (32,)))
+        >>> sorted(CriticRange(loss, -20.0, 0.0, every_frames=1000).measure(env.rollout(4)))[:3]
+        ['q_max', 'q_mean', 'q_min']
+    """
+
+    def __init__(self, loss, low: float, high: float, every_frames: int, logger=None,
+                 warn_share: float = 0.01) -> None:
+        if not low < high or not 0.0 <= float(warn_share) < 1.0:
+            raise ValueError(f"CriticRange needs low < high and warn_share in [0, 1); got [{low}, {high}], {warn_share}.")
+        self.loss, self.low, self.high = loss, float(low), float(high)
+        self.every_frames, self.logger, self.warn_share = int(every_frames), logger, float(warn_share)
+        self.trainer: Trainer | None = None
+        self.rows: TensorDictBase | None = None
+        self.next_frames = 0
+        self.first_outside: int | None = None  #: the first measured frame with the critic outside
+
+    def register(self, trainer: Trainer) -> None:
+        self.trainer = trainer
+        trainer.register_op("post_optim_log", self._keep)
+        trainer.register_op("post_steps_log", self)
+
+    def _keep(self, sub_batch: TensorDictBase) -> None:
+        self.rows = sub_batch
+
+    def measure(self, rows: TensorDictBase) -> dict[str, float]:
+        """:func:`~torchrl_sherpa.critics.range_stats` of every critic's values on ``rows``, with
+        the mean per source where they carry ``relay_source``."""
+        params = self.loss.qvalue_network_params
+        rows = rows.reshape(-1).to(next(iter(params.values(True, True))).device)
+        q = critic_values(self.loss, rows)
+        stats = range_stats(q, self.low, self.high)
+        source = rows.get("relay_source", None)
+        if source is not None:
+            source = source.reshape(1, -1).expand_as(q)
+            for name, value in (("heuristic", HEURISTIC), ("actor", ACTOR)):
+                if bool((source == value).any()):
+                    stats[f"q_mean_{name}"] = float(q[source == value].mean())
+        return stats
+
+    def __call__(self, batch: TensorDictBase | None = None) -> None:
+        frames = int(self.trainer.collected_frames) if self.trainer is not None else 0
+        if self.rows is None or frames < self.next_frames:
+            return
+        self.next_frames = frames + self.every_frames
+        stats, self.rows = self.measure(self.rows), None
+        if self.logger is not None:
+            for k, v in stats.items():
+                self.logger.log_scalar(f"critic/{k}", v, step=frames)
+        if self.first_outside is None and stats["share_outside"] > self.warn_share:
+            self.first_outside = frames
+            log.warning(
+                "frame %d: %.1f%% of the critics' values on the last update's batch lie more than %g past the "
+                "return range [%g, %g] (max %.1f, mean %.1f): the critic has likely diverged. value.target_clip=true "
+                "clamps its targets to the range.", frames, 100 * stats["share_outside"],
+                OUTSIDE_MARGIN * (self.high - self.low), self.low, self.high, stats["q_max"], stats["q_mean"])
+
+
+def attach_observers(trainer: Trainer, cfg, method, parts, logger, stepper, eval_hook: EvalHook,
+                     videos_dir) -> CriticRange | None:
+    """The observing hooks of a run: :class:`TrainMetrics` (with a logger), :class:`VideoHook`
+    (``eval.video_every``) and, for a method whose critics learn the env's rewards (SAC or TD3,
+    not the IL methods' learned rewards), :class:`CriticRange`, which it returns (else ``None``)."""
+    if logger is not None:
+        TrainMetrics(logger, stepper, parts.replay, cfg.logger.log_interval).register(trainer)
+    if cfg.eval.video_every:
+        VideoHook(cfg.env.task, parts.actor, cfg.eval.video_every, videos_dir, logger).attach(eval_hook)
+    bounded = 0.0 <= cfg.optim.gamma < 1.0 and cfg.value.reward_floor < cfg.value.reward_ceiling
+    if method.make_loss is not None or not bounded or not hasattr(parts.base_loss, "qvalue_network_params"):
+        return None
+    critics = CriticRange(parts.base_loss, *target_clip_range(cfg), cfg.logger.log_interval, logger)
+    critics.register(trainer)
+    return critics

@@ -54,6 +54,10 @@ class RunSummary:
     updates: int = 0
     skipped_updates: int = 0
     buffer_sizes: dict | None = None
+    #: the first measured frame at which more than 1% of the critics' values on an update's batch lay
+    #: more than half the return range's width past it (:class:`~torchrl_sherpa.training.observers.CriticRange`):
+    #: a likely diverged critic; ``None``: never, a method it does not measure, or a run older than the field
+    critic_outside_frame: int | None = None
     wall_time_s: float = 0.0
     #: CPU seconds of the training process (all its threads; not a multi-process collector's
     #: workers), summed over a resumed run's legs: unlike ``wall_time_s`` it does not grow when

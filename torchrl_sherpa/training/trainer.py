@@ -40,7 +40,7 @@ from torchrl_sherpa.training.hooks import (
     CheckpointHook, EvalHook, GuardedOptimizationStepper, HeuristicCheck, NonFiniteLossError, ScheduleStep,
 )
 from torchrl_sherpa.training.labels import config_label, heuristic_id
-from torchrl_sherpa.training.observers import TrainMetrics, VideoHook
+from torchrl_sherpa.training.observers import attach_observers
 from torchrl_sherpa.training.signals import GracefulStop
 from torchrl_sherpa.training.methods import BuildContext, build_method, get_method
 from torchrl_sherpa.training.resume import extends_finished_run, resume_config, resume_point, resume_target
@@ -112,8 +112,7 @@ def build_run(
     RNG), and the input normaliser is not refitted (its statistics come from the checkpoint).
     """
     validate_config(cfg)
-    run_dir = Path(run_dir)
-    seed = int(cfg.seed)
+    run_dir, seed = Path(run_dir), int(cfg.seed)
     _seed_everything(seed)
     device = resolve_device(cfg.device)
     method = get_method(cfg.method)
@@ -186,10 +185,7 @@ def build_run(
     eval_hook = EvalHook(eval_env, parts.actor, cfg.eval.every_frames, cfg.eval.episodes, max_steps, logger,
                          stop_at=cfg.eval.stop_at_success, milestones=heuristic, seed=seed + 10_000)
     eval_hook.register(trainer)
-    if logger is not None:
-        TrainMetrics(logger, stepper, parts.replay, cfg.logger.log_interval).register(trainer)
-    if cfg.eval.video_every:
-        VideoHook(cfg.env.task, parts.actor, cfg.eval.video_every, RunDir(run_dir).videos_dir, logger).attach(eval_hook)
+    critics = attach_observers(trainer, cfg, method, parts, logger, stepper, eval_hook, RunDir(run_dir).videos_dir)
     # every stateful part once, by name: a checkpoint saves and restores exactly these
     state = RunState(
         cfg,
@@ -197,7 +193,7 @@ def build_run(
                "eval": eval_hook},
         attrs={"target_updater": (target_updater, "counter"), "replay": (parts.replay, "routed_frames")},
         generators={"relay": generator, "replay": rb_gen},
-        buffers=parts.replay.buffers(),
+        buffers=parts.replay.buffers(), meta={"critic_outside_frame": lambda: getattr(critics, "first_outside", None)},
     )
     for name in ("policy", "stepper"):
         trainer.register_module(name, state.parts[name])
@@ -205,7 +201,7 @@ def build_run(
         cfg=cfg, run_dir=run_dir, env=env, eval_env=eval_env, actor=parts.actor, heuristic=heuristic,
         policy=parts.policy, loss=parts.loss, optimizer=optimizer, target_updater=target_updater,
         replay=parts.replay, collector=collector, logger=logger, trainer=trainer, eval_hook=eval_hook,
-        stepper=stepper, state=state, extras={"norm_frames": parts.norm_frames, "parts": parts},
+        stepper=stepper, state=state, extras={"norm_frames": parts.norm_frames, "parts": parts, "critics": critics},
     )
 
 
@@ -213,6 +209,8 @@ def restore_run(run: SherpaRun, checkpoint: str | os.PathLike) -> dict[str, Any]
     """Loads a checkpoint into a run built by ``build_run(cfg, run_dir, start_frames=...)``."""
     state = run.state.restore(checkpoint)
     run.extras["norm_frames"] = state.get("norm_frames", 0)
+    if run.extras.get("critics") is not None:  # None in checkpoints older than the field, or never left
+        run.extras["critics"].first_outside = state.get("critic_outside_frame")
     run.trainer.collected_frames = int(state["frames"])
     return state
 
@@ -372,6 +370,7 @@ def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) ->
         heuristic_success=None if heuristic_success is None else 100.0 * heuristic_success,
         norm_frames=run.extras["norm_frames"], resumed_from=None if ckpt_path is None else str(ckpt_path),
         updates=run.stepper.updates, skipped_updates=run.stepper.skipped, buffer_sizes=run.replay.sizes(),
+        critic_outside_frame=getattr(run.extras["critics"], "first_outside", None),
         wall_time_s=before + time.perf_counter() - t0, cpu_time_s=cpu(),
         eval_time_s=run.eval_hook.seconds,
         checkpoint_time_s=ckpt.seconds, load_avg=_mean(run.eval_hook.loads), host_cpus=os.cpu_count() or 0,
