@@ -42,6 +42,7 @@ def test_range_stats_counts_values_past_each_edge_and_far_outside():
     assert s["q_min"] == -31.0 and s["q_max"] == 11.0 and s["q_mean"] == pytest.approx(-41.5 / 6)
     assert s["share_below"] == pytest.approx(2 / 6) and s["share_above"] == pytest.approx(3 / 6)
     assert s["share_outside"] == pytest.approx(2 / 6)  # -31 and 11: more than 10 past an edge
+    assert range_stats(torch.tensor([-5.0, float("nan"), float("inf"), -1.0]), -20.0, 0.0)["share_outside"] == 0.5
     with pytest.raises(ValueError, match="low < high"):
         range_stats(torch.zeros(3), 0.0, 0.0)
 
@@ -51,7 +52,7 @@ def test_critic_values_gives_each_critic_its_own_row(env):
     q = critic_values(loss, env.rollout(5))
     assert q.shape == (2, 5)
     assert torch.allclose(q[0], torch.full((5,), 7.0)) and torch.allclose(q[1], torch.full((5,), -3.0))
-    assert not any(p.grad is not None for p in loss.parameters())
+    assert not q.requires_grad and q.grad_fn is None
 
 
 def _hooked(monitor: CriticRange) -> dict:
@@ -85,21 +86,49 @@ def test_a_critic_in_range_is_logged_and_not_flagged(env, caplog):
     assert monitor.first_outside is None and "diverged" not in caplog.text
 
 
-def test_a_critic_far_past_the_range_is_flagged_once_with_its_frame(env, caplog):
-    logger = _Logger()
-    monitor = CriticRange(constant_critics(env, (-5.0, 400.0)), -20.0, 0.0, every_frames=100, logger=logger)
+def _play(monitor: CriticRange, frames_list, rows) -> None:
     hook = _hooked(monitor)
+    for frames in frames_list:
+        hook["trainer"].collected_frames = frames
+        hook["keep"](rows)
+        hook["log"](None)
+
+
+def test_a_critic_far_past_the_range_is_flagged_once_with_the_frame_it_left(env, caplog):
+    logger = _Logger()
+    monitor = CriticRange(constant_critics(env, (-5.0, 400.0)), -20.0, 0.0, every_frames=100, logger=logger,
+                          patience_frames=200)
+    with caplog.at_level(logging.WARNING):
+        _play(monitor, (50, 100, 150, 200, 300, 400, 500), env.rollout(4))
+    # measured at 50 (the first batch), then once every 100 frames
+    assert [f for f, _ in logger.scalars["critic/share_outside"]] == [50, 150, 300, 400, 500]
+    assert logger.scalars["critic/share_outside"][0][1] == pytest.approx(0.5)  # one critic of two
+    assert monitor.first_outside == 50  # outside since 50, for 250 >= 200 frames at 300
+    assert caplog.text.count("diverged") == 1 and "frames 50-300" in caplog.text
+    assert "value.target_clip=true" in caplog.text
+
+
+def test_a_spell_outside_shorter_than_the_patience_is_not_flagged(env, caplog):
+    outside, inside = constant_critics(env, (-5.0, 400.0)), constant_critics(env, (-5.0, -6.0))
+    monitor = CriticRange(outside, -20.0, 0.0, every_frames=100, patience_frames=200)
     rows = env.rollout(4)
     with caplog.at_level(logging.WARNING):
-        for frames in (50, 100, 150, 200, 300):
-            hook["trainer"].collected_frames = frames
-            hook["keep"](rows)
-            hook["log"](None)
-    # measured at 50 (the first batch), then once every 100 frames: 150 and 300
-    assert [f for f, _ in logger.scalars["critic/share_outside"]] == [50, 150, 300]
-    assert logger.scalars["critic/share_outside"][0][1] == pytest.approx(0.5)  # one critic of two
-    assert monitor.first_outside == 50
-    assert caplog.text.count("diverged") == 1 and "value.target_clip=true" in caplog.text
+        _play(monitor, (100, 200), rows)  # outside for 100 frames: under the patience
+        assert monitor.outside_since == 100
+        monitor.loss = inside
+        _play(monitor, (300,), rows)  # back inside: the spell ends
+        assert monitor.outside_since is None
+        monitor.loss = outside
+        _play(monitor, (400, 500), rows)  # a new spell, 100 frames so far
+    assert monitor.first_outside is None and "diverged" not in caplog.text
+    assert monitor.outside_since == 400
+
+
+def test_non_finite_critics_count_as_outside(env, caplog):
+    monitor = CriticRange(constant_critics(env, (float("nan"), -5.0)), -20.0, 0.0, every_frames=100, patience_frames=0)
+    with caplog.at_level(logging.WARNING):
+        _play(monitor, (100,), env.rollout(4))
+    assert monitor.first_outside == 100 and "diverged" in caplog.text
 
 
 def test_no_measurement_without_an_update_batch(env):
@@ -112,10 +141,12 @@ def test_no_measurement_without_an_update_batch(env):
 
 def test_bad_range_or_share_is_refused(env):
     loss = constant_critics(env, (0.0, 0.0))
-    with pytest.raises(ValueError, match="low < high"):
+    with pytest.raises(ValueError, match=r"low < high, got \[0.0, -20.0\]"):
         CriticRange(loss, 0.0, -20.0, every_frames=10)
-    with pytest.raises(ValueError, match="warn_share"):
+    with pytest.raises(ValueError, match=r"warn_share must lie in \[0, 1\), got 1.5"):
         CriticRange(loss, -20.0, 0.0, every_frames=10, warn_share=1.5)
+    with pytest.raises(ValueError, match="patience_frames must be >= 0, got -1"):
+        CriticRange(loss, -20.0, 0.0, every_frames=10, patience_frames=-1)
 
 
 TINY = [
@@ -154,3 +185,19 @@ def test_which_runs_get_a_monitor(env, method, overrides, monitored):
     assert ("post_optim_log" in ops) == monitored
     if got is not None:
         assert (got.low, got.high) == ((-20.0, 20.0) if overrides else (-20.0, 0.0))
+
+
+@pytest.mark.parametrize("overrides,num_critics", [
+    (["method=td3_her"], 2),  # TD3Loss
+    (["network.num_critics=3"], 3),  # REDQLoss's ensemble
+    ([], 2),  # the default (fused) SAC loss
+])
+def test_the_monitor_reads_every_critic_of_each_loss_kind(tmp_path, overrides, num_critics):
+    run = build_run(make_config([*TINY, *overrides]), tmp_path / "run")
+    monitor = run.extras["critics"]
+    rows = run.env.rollout(3)
+    q = critic_values(monitor.loss, rows)
+    assert q.shape == (num_critics, 3) and bool(torch.isfinite(q).all())
+    stats = monitor.measure(rows)
+    assert stats["q_min"] == pytest.approx(float(q.min())) and stats["q_max"] == pytest.approx(float(q.max()))
+    run.collector.shutdown()

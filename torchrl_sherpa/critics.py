@@ -2,9 +2,10 @@
 
 With rewards in ``[r_min, r_max]`` and a discount ``γ < 1`` every discounted return lies in
 ``[r_min, r_max] / (1 - γ)`` (``[-20, 0]`` for the −1/0 goal rewards at γ 0.95; the ceiling +1 per
-step with phase rewards). A critic a few units past an edge is function approximation: healthy
-FetchStack critics at 200,000 env steps value 3–12% of their replay rows above 0, the highest at
-+10.7, and 3–11% below −20. A critic whose values run far past an edge has diverged: its TD
+step with phase rewards). A critic a few units past an edge is function approximation (and, for
+SAC, the entropy bonus in its soft values, large early in a run): healthy FetchStack critics at
+200,000 env steps value up to 12% of their replay rows above 0, the highest at +10.7, yet under
+0.05% of them more than 10 units past an edge. A critic whose values run far past an edge has diverged: its TD
 targets feed on themselves (FetchStack's ``sherpa-seg5@half_utd`` seed 1 valued its heuristic rows
 at +4.4 on average, up to 4,213, when its actor had fallen from 75% to 0%). :func:`range_stats`
 tells one from the other by the share of values more than half the range's width past an edge.
@@ -52,7 +53,7 @@ def range_stats(q: torch.Tensor, low: float, high: float) -> dict[str, float]:
 
     Returns ``q_mean``, ``q_min``, ``q_max``, ``share_above`` (of values above ``high``),
     ``share_below`` (below ``low``) and ``share_outside`` (more than :data:`OUTSIDE_MARGIN` of the
-    width past either edge: ``(high - low) / 2``, 10 units for ``[-20, 0]``).
+    width past either edge: ``(high - low) / 2``, 10 units for ``[-20, 0]``; or not finite).
 
     Examples:
         >>> s = range_stats(torch.tensor([-25.0, -10.0, 1.0, 50.0]), -20.0, 0.0)
@@ -66,5 +67,5 @@ def range_stats(q: torch.Tensor, low: float, high: float) -> dict[str, float]:
     return {
         "q_mean": float(q.mean()), "q_min": float(q.min()), "q_max": float(q.max()),
         "share_above": float((q > high).float().mean()), "share_below": float((q < low).float().mean()),
-        "share_outside": float(((q > high + margin) | (q < low - margin)).float().mean()),
+        "share_outside": float(((q > high + margin) | (q < low - margin) | ~torch.isfinite(q)).float().mean()),
     }

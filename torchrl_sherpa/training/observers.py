@@ -180,18 +180,26 @@ class CriticRange:
     logger gets ``critic/q_mean``, ``critic/q_min``, ``critic/q_max``, ``critic/share_above``,
     ``critic/share_below`` and ``critic/share_outside`` (:func:`~torchrl_sherpa.critics.range_stats`,
     over all critics and rows), and ``critic/q_mean_heuristic`` / ``critic/q_mean_actor`` where the
-    rows carry ``relay_source``. The first time more than ``warn_share`` of the values lie more than
-    half the range's width past an edge, :attr:`first_outside` takes the frame and a warning names
-    it: the critic has likely diverged (``value.target_clip=true`` clamps its targets). Healthy
-    FetchStack and PandaStack critics at 200,000 env steps have none there; the one diverged
-    FetchStack critic measured had 13–17%.
+    rows carry ``relay_source``.
+
+    A value counts as outside more than half the range's width past an edge (or not finite). Once
+    more than ``warn_share`` of the values have been outside at every measurement for
+    ``patience_frames`` frames, :attr:`first_outside` takes the frame that spell began and a warning
+    names it: the critic has likely diverged (``value.target_clip=true`` clamps its targets). The
+    patience is there because a SAC critic's soft values carry the entropy bonus, ``-α log π``
+    summed over the horizon, which early in a run (α near its initial 1) lifts them above the
+    ceiling for a while: a FetchStack critic reached 9.8 at 7,000 env steps and fell back under 6
+    by 10,000. Healthy FetchStack and PandaStack critics at 200,000 env steps have no value
+    outside; the one diverged FetchStack critic measured had 13–17% outside at 190k–200k.
 
     Args:
-        loss: the run's SAC-family loss (``qvalue_network`` with stacked ``qvalue_network_params``).
+        loss: the run's SAC-family or TD3 loss (``qvalue_network`` with stacked
+            ``qvalue_network_params``).
         low, high: the return range (:func:`~torchrl_sherpa.training.levers.target_clip_range`).
         every_frames: frames between two measurements (``logger.log_interval``).
         logger: a torchrl logger, or ``None`` (the warning and :attr:`first_outside` still work).
         warn_share: the share of values outside that counts as left.
+        patience_frames: how long the critic must stay outside before it counts as diverged.
 
     Examples:
         >>> from torchrl_sherpa.envs import make_env
@@ -203,15 +211,21 @@ class CriticRange:
     """
 
     def __init__(self, loss, low: float, high: float, every_frames: int, logger=None,
-                 warn_share: float = 0.01) -> None:
-        if not low < high or not 0.0 <= float(warn_share) < 1.0:
-            raise ValueError(f"CriticRange needs low < high and warn_share in [0, 1); got [{low}, {high}], {warn_share}.")
+                 warn_share: float = 0.01, patience_frames: int = 10_000) -> None:
+        if not low < high:
+            raise ValueError(f"CriticRange needs a range with low < high, got [{low}, {high}].")
+        if not 0.0 <= float(warn_share) < 1.0:
+            raise ValueError(f"CriticRange's warn_share must lie in [0, 1), got {warn_share}.")
+        if int(patience_frames) < 0:
+            raise ValueError(f"CriticRange's patience_frames must be >= 0, got {patience_frames}.")
         self.loss, self.low, self.high = loss, float(low), float(high)
         self.every_frames, self.logger, self.warn_share = int(every_frames), logger, float(warn_share)
+        self.patience_frames = int(patience_frames)
         self.trainer: Trainer | None = None
         self.rows: TensorDictBase | None = None
         self.next_frames = 0
-        self.first_outside: int | None = None  #: the first measured frame with the critic outside
+        self.outside_since: int | None = None  #: the frame the current spell outside began
+        self.first_outside: int | None = None  #: the frame the first spell outside that lasted began
 
     def register(self, trainer: Trainer) -> None:
         self.trainer = trainer
@@ -224,8 +238,8 @@ class CriticRange:
     def measure(self, rows: TensorDictBase) -> dict[str, float]:
         """:func:`~torchrl_sherpa.critics.range_stats` of every critic's values on ``rows``, with
         the mean per source where they carry ``relay_source``."""
-        params = self.loss.qvalue_network_params
-        rows = rows.reshape(-1).to(next(iter(params.values(True, True))).device)
+        device = next(iter(self.loss.qvalue_network_params.values(True, True))).device
+        rows = rows.reshape(-1).select(*self.loss.qvalue_network.in_keys, "relay_source", strict=False).to(device)
         q = critic_values(self.loss, rows)
         stats = range_stats(q, self.low, self.high)
         source = rows.get("relay_source", None)
@@ -245,13 +259,19 @@ class CriticRange:
         if self.logger is not None:
             for k, v in stats.items():
                 self.logger.log_scalar(f"critic/{k}", v, step=frames)
-        if self.first_outside is None and stats["share_outside"] > self.warn_share:
-            self.first_outside = frames
+        if not stats["share_outside"] > self.warn_share:
+            self.outside_since = None
+            return
+        if self.outside_since is None:
+            self.outside_since = frames
+        if self.first_outside is None and frames - self.outside_since >= self.patience_frames:
+            self.first_outside = self.outside_since
             log.warning(
-                "frame %d: %.1f%% of the critics' values on the last update's batch lie more than %g past the "
-                "return range [%g, %g] (max %.1f, mean %.1f): the critic has likely diverged. value.target_clip=true "
-                "clamps its targets to the range.", frames, 100 * stats["share_outside"],
-                OUTSIDE_MARGIN * (self.high - self.low), self.low, self.high, stats["q_max"], stats["q_mean"])
+                "frames %d-%d: more than %.0f%% of the critics' values on the update batches lie more than %g past "
+                "the return range [%g, %g] (now %.1f%%, max %.1f, mean %.1f): the critic has likely diverged. "
+                "value.target_clip=true clamps its targets to the range.", self.outside_since, frames,
+                100 * self.warn_share, OUTSIDE_MARGIN * (self.high - self.low), self.low, self.high,
+                100 * stats["share_outside"], stats["q_max"], stats["q_mean"])
 
 
 def attach_observers(trainer: Trainer, cfg, method, parts, logger, stepper, eval_hook: EvalHook,

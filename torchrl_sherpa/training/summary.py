@@ -54,8 +54,8 @@ class RunSummary:
     updates: int = 0
     skipped_updates: int = 0
     buffer_sizes: dict | None = None
-    #: the first measured frame at which more than 1% of the critics' values on an update's batch lay
-    #: more than half the return range's width past it (:class:`~torchrl_sherpa.training.observers.CriticRange`):
+    #: the frame from which more than 1% of the critics' values on the update batches lay more than half
+    #: the return range's width past it for 10,000 frames or more (:class:`~torchrl_sherpa.training.observers.CriticRange`):
     #: a likely diverged critic; ``None``: never, a method it does not measure, or a run older than the field
     critic_outside_frame: int | None = None
     wall_time_s: float = 0.0

@@ -209,7 +209,7 @@ def restore_run(run: SherpaRun, checkpoint: str | os.PathLike) -> dict[str, Any]
     """Loads a checkpoint into a run built by ``build_run(cfg, run_dir, start_frames=...)``."""
     state = run.state.restore(checkpoint)
     run.extras["norm_frames"] = state.get("norm_frames", 0)
-    if run.extras.get("critics") is not None:  # None in checkpoints older than the field, or never left
+    if run.extras.get("critics") is not None:  # the checkpoint's value: None if never left, or older than the field
         run.extras["critics"].first_outside = state.get("critic_outside_frame")
     run.trainer.collected_frames = int(state["frames"])
     return state
