@@ -532,3 +532,43 @@ def test_speed_table_compares_the_first_success_step_on_the_episodes_both_solved
     # episode 2 (seed 0) and episode 1 (seed 1): the actor's success held at some step, not the last;
     # the heuristic's episode 3 of seed 1 likewise
     assert row["solved, then undone by the end (actor / heuristic)"] == "2 / 1"
+
+
+def test_the_critics_figure_reads_each_runs_critic_loss_and_logged_range(tmp_path):
+    from omegaconf import OmegaConf
+
+    from torchrl_sherpa.cells import run_scalar
+    from torchrl_sherpa.figures import _return_range
+    from torchrl_sherpa.training import make_config
+
+    for seed, q_max in enumerate([(1.0, -2.0, -3.0), (5.0, 400.0, 4000.0)]):  # seed 1 diverges
+        s = {**_summary("FetchStack-v0", "sherpa", seed, [0.0, 0.0, 0.2]), "total_frames": 100}
+        _write(tmp_path, s)
+        run = tmp_path / "FetchStack-v0/sherpa/superior" / f"seed{seed}"
+        scalars = run / "logger" / "scalars"
+        (scalars / "critic").mkdir(parents=True)
+        (scalars / "loss_qvalue.csv").write_text(f"0,1.0\n50,0.2\n100,{0.3 if seed == 0 else 400.0}\n")
+        (scalars / "critic" / "q_max.csv").write_text("".join(f"{f},{v}\n" for f, v in zip((0, 50, 100), q_max)))
+        (scalars / "critic" / "q_min.csv").write_text("0,-1.0\n50,-15.0\n100,-21.0\n")
+        OmegaConf.save(make_config(["optim.gamma=0.95", f"seed={seed}"]), run / "config.yaml")
+    _write(tmp_path, {**_summary("FetchStack-v0", "sac_her", 0, [0.0, 0.0, 0.0]), "total_frames": 100})  # logged none
+    runs = {(s["label"], s["seed"]): s for s in load_summaries(tmp_path)}
+    frames, loss = run_scalar(runs[("sherpa", 1)], "loss_qvalue")
+    assert frames.tolist() == [0, 50, 100] and loss.tolist() == [1.0, 0.2, 400.0]
+    assert run_scalar(runs[("sac_her", 0)], "loss_qvalue") is None
+    assert _return_range(runs[("sherpa", 0)]) == (-20.0, 0.0)
+    assert _return_range(runs[("sac_her", 0)]) is None  # no config beside it
+    out = write_report(tmp_path, tmp_path / "report")
+    assert [f.name for f in out["figures"] if f.name.startswith("critics")] == ["critics_FetchStack-v0.png"]
+    assert (tmp_path / "report/critics_FetchStack-v0.png").stat().st_size > 10_000
+    assert "![critics_FetchStack-v0](critics_FetchStack-v0.png)" in (tmp_path / "report/report.md").read_text()
+
+
+def test_no_critics_figure_without_a_logged_critic_loss(tmp_path):
+    from torchrl_sherpa.figures import plot_critics
+    from torchrl_sherpa.cells import collect
+
+    _write(tmp_path, {**_summary("FetchReach-v4", "sherpa", 0, [0.0, 0.5, 1.0]), "total_frames": 100})
+    cells = collect(load_summaries(tmp_path))
+    assert plot_critics(cells, "FetchReach-v4", "superior", tmp_path / "c.png") is None
+    assert not (tmp_path / "c.png").exists()

@@ -29,8 +29,8 @@ from torchrl_sherpa.training.methods import get_method
 from torchrl_sherpa.training.rundir import RunDir
 
 __all__ = ["CATEGORIES", "Cell", "ORDER", "category", "collect", "fmt", "heuristic_success", "is_ablation",
-           "load_summaries", "mean_over_seeds", "mixed_budgets", "segment_bases", "segment_runs", "sort_labels",
-           "tasks_of", "variants_of"]
+           "load_summaries", "mean_over_seeds", "mixed_budgets", "read_scalar_csv", "run_scalar", "segment_bases",
+           "segment_runs", "sort_labels", "tasks_of", "variants_of"]
 
 log = logging.getLogger(__name__)
 
@@ -219,3 +219,43 @@ def mixed_budgets(cells: dict[tuple[str, str, str], Cell]) -> list[str]:
             seeds = ", ".join(f"seed {s} {f}" for s, f in sorted(zip(cell.seeds, frames)))
             lines.append(f"{task} / {label} / {variant}: {seeds} frames")
     return lines
+
+
+def read_scalar_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """``(steps, values)`` of a CSV logger file (``step,value`` lines); a step logged twice (a run
+    resumed past an evaluation it had logged) keeps its last value; unreadable lines are skipped.
+
+    Examples:
+        >>> import tempfile
+        >>> p = Path(tempfile.mkdtemp()) / "loss.csv"
+        >>> _ = p.write_text("0,1.5\n1000,2.0\nbad line\n1000,3.0\n")
+        >>> steps, values = read_scalar_csv(p)
+        >>> steps.tolist(), values.tolist()
+        ([0.0, 1000.0], [1.5, 3.0])
+    """
+    by_step: dict[int, float] = {}
+    for line in Path(path).read_text().splitlines():
+        step, _, value = line.partition(",")
+        try:
+            by_step[int(float(step))] = float(value)
+        except ValueError:
+            continue
+    steps = np.array(sorted(by_step), dtype=float)
+    return steps, np.array([by_step[int(x)] for x in steps], dtype=float)
+
+
+def run_scalar(run: dict, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """One logged scalar of a run, ``name`` as the CSV logger files it (``loss_qvalue``,
+    ``critic/q_max``): read from ``scalars/<name>.csv`` beside the run's summary (kept by
+    ``report.py --archive``); ``None`` where the run did not log it.
+
+    Examples:
+        >>> run_scalar({"_path": "/nonexistent"}, "loss_qvalue") is None
+        True
+    """
+    where = Path(run.get("_path") or run.get("run_dir") or ".")
+    for path in sorted(where.glob(f"*/scalars/{name}.csv")):
+        curve = read_scalar_csv(path)
+        if curve[0].size:
+            return curve
+    return None

@@ -4,7 +4,11 @@
 * :func:`plot_segments`: Fig. 4, a label with n segments (``<label>-seg<n>``);
 * :func:`plot_heuristics`: Fig. 5, a label trained with each heuristic variant;
 * :func:`plot_milestones`: where episodes stall, the share of in-run eval episodes at each of the
-  heuristic's milestones over env steps, one panel per label.
+  heuristic's milestones over env steps, one panel per label;
+* :func:`plot_critics`: the critics over env steps, one panel per label and a line per seed: the
+  critic loss (every run logs it) and, where a run logged ``critic/*``
+  (:class:`~torchrl_sherpa.training.observers.CriticRange`), the largest and smallest value on the
+  update batch against the return range: a diverged critic shows here.
 
 Each returns the path it wrote, or ``None`` where its runs do not exist.
 
@@ -26,6 +30,7 @@ import numpy as np
 
 from torchrl_sherpa.cells import (
     heuristic_success,
+    run_scalar,
     is_ablation,
     mean_over_seeds,
     segment_runs,
@@ -34,7 +39,7 @@ from torchrl_sherpa.cells import (
 )
 from torchrl_sherpa.screening import milestone_curves
 
-__all__ = ["plot_curves", "plot_heuristics", "plot_milestones", "plot_segments"]
+__all__ = ["plot_critics", "plot_curves", "plot_heuristics", "plot_milestones", "plot_segments"]
 
 
 def _plot_cells(ax, cells_and_names, colors=None) -> None:
@@ -161,6 +166,87 @@ def plot_milestones(cells, task: str, variant: str, path: Path) -> Path | None:
     for ax in axes[:, 0]:
         ax.set_ylabel("eval episodes (%)")
     fig.suptitle(f"{task}: milestones reached in the in-run evaluations\n({variant} heuristic)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _return_range(run: dict) -> tuple[float, float] | None:
+    """The run's return range (:func:`~torchrl_sherpa.training.levers.target_clip_range`) from the
+    config beside its summary; ``None`` if that cannot be read or γ >= 1."""
+    from torchrl_sherpa.training.levers import target_clip_range
+    from torchrl_sherpa.training.rundir import RunDir
+
+    try:
+        cfg = RunDir(run.get("_path") or run.get("run_dir") or ".").current_config()
+        return target_clip_range(cfg) if float(cfg.optim.gamma) < 1.0 else None
+    except (ValueError, OSError, AttributeError, KeyError, TypeError, ZeroDivisionError):
+        return None
+
+
+def plot_critics(cells, task: str, variant: str, path: Path) -> Path | None:
+    """The critics of every run of ``task``: one column per label, a line per seed. Top row: the
+    critic loss (``loss_qvalue``, log scale, one scale for every panel); bottom row, where runs logged ``critic/*``: the
+    largest (solid) and smallest (dashed) critic value on the update batch, symlog scale, with the
+    return range's edges as grey lines. ``None`` if no run of ``task`` logged a critic loss."""
+    panels = []
+    for lab in sort_labels(lab for (t, lab, v) in cells if t == task and v == variant and lab != "heuristic"):
+        runs = [(int(r["seed"]), r, run_scalar(r, "loss_qvalue")) for r in cells[(task, lab, variant)].runs]
+        runs = [(seed, r, loss) for seed, r, loss in runs if loss is not None]
+        if runs:
+            panels.append((lab, runs))
+    if not panels:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
+
+    ranged = any(run_scalar(r, "critic/q_max") is not None for _, runs in panels for _, r, _ in runs)
+    cols = min(4, len(panels))
+    blocks = -(-len(panels) // cols)
+    per = 2 if ranged else 1
+    fig, axes = plt.subplots(blocks * per, cols, figsize=(max(6.0, 4.0 * cols), 3.0 * blocks * per + 0.5), dpi=100,
+                             squeeze=False)
+    steps = FuncFormatter(lambda v, _: f"{v / 1000:g}k" if v else "0")
+    losses = np.concatenate([np.maximum(loss[1], 1e-6) for _, runs in panels for _, _, loss in runs])
+    shared = (float(losses.min()) / 1.5, float(losses.max()) * 1.5)  # one scale: a diverged run stands out
+    for k, (lab, runs) in enumerate(panels):
+        top = axes[(k // cols) * per, k % cols]
+        for i, (seed, r, (x, y)) in enumerate(sorted(runs, key=lambda t: t[0])):
+            top.plot(x, np.maximum(y, 1e-6), color=f"C{i}", lw=1, label=f"seed {seed}")
+        top.set_yscale("log")
+        top.set_ylim(*shared)
+        top.set_title(lab, fontsize=9)
+        top.set_ylabel("critic loss", fontsize=8)
+        if ranged:
+            low = axes[(k // cols) * per + 1, k % cols]
+            edges = set()
+            for i, (seed, r, _) in enumerate(sorted(runs, key=lambda t: t[0])):
+                hi, lo = run_scalar(r, "critic/q_max"), run_scalar(r, "critic/q_min")
+                if hi is not None and lo is not None:
+                    low.plot(*hi, color=f"C{i}", lw=1, label=f"seed {seed} max")
+                    low.plot(*lo, color=f"C{i}", lw=1, ls="--", label=f"seed {seed} min")
+                    edges.update(_return_range(r) or ())
+            for e in edges:
+                low.axhline(e, color="0.5", lw=0.8)
+            low.set_yscale("symlog", linthresh=10.0)
+            low.set_ylabel("critic value", fontsize=8)
+            low.xaxis.set_major_formatter(steps)
+            low.grid(alpha=0.3)
+            if edges:
+                low.legend(fontsize=6, loc="best")
+            else:
+                low.set_visible(False)
+        top.xaxis.set_major_formatter(steps)
+        top.grid(alpha=0.3)
+        top.legend(fontsize=7, loc="best")
+    for k in range(len(panels), blocks * cols):
+        for j in range(per):
+            axes[(k // cols) * per + j, k % cols].set_visible(False)
+    fig.suptitle(f"{task}: the critics over env steps ({variant} heuristic)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -13,6 +13,8 @@
 * **Where episodes stall** (``milestones_<task>.png``): per label, the share of in-run eval
   episodes reaching each of the heuristic's milestone conditions over env steps, read from the
   runs' CSV scalars ``eval/milestone/<name>``.
+* **The critics** (``critics_<task>.png``): per label and seed, the critic loss over env steps
+  and, where logged, the critics' largest and smallest values against the return range.
 
 Tables I and II and the figures are read from ``summary.json`` files: ``task``, ``label``,
 ``variant``, ``seed``, ``eval_curve``, ``max_success``, ``auc``, ``heuristic_success``. The
@@ -53,7 +55,7 @@ from torchrl_sherpa.cells import (
     variants_of,
 )
 from torchrl_sherpa.envs import TASKS
-from torchrl_sherpa.figures import plot_curves, plot_heuristics, plot_milestones, plot_segments
+from torchrl_sherpa.figures import plot_critics, plot_curves, plot_heuristics, plot_milestones, plot_segments
 from torchrl_sherpa.metrics import norm_scores
 from torchrl_sherpa.screening import (
     between_table,
@@ -234,7 +236,8 @@ def write_report(
                for b in segment_bases(cells, variant)]
         fig5 = [plot_heuristics(cells, task, out / f"heuristics_{safe}{_suffix(lab)}.png", lab) for lab in fig5_labels]
         stall = plot_milestones(cells, task, variant, out / f"milestones_{safe}.png")
-        for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"), *seg, *fig5, stall):
+        critics = plot_critics(cells, task, variant, out / f"critics_{safe}.png")
+        for fig in (plot_curves(cells, task, variant, out / f"curves_{safe}.png"), *seg, *fig5, stall, critics):
             if fig is not None:
                 figures.append(fig)
     titles = {

@@ -29,6 +29,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from torchrl_sherpa.cells import read_scalar_csv
 from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.evaluation import first_other_episode
 from torchrl_sherpa.metrics import mcnemar_exact, paired_counts
@@ -321,20 +322,6 @@ def milestone_table(cells: dict[tuple[str, str, str], Any]):
     return (MILESTONE_HEADER, rows) if rows else None
 
 
-def _read_scalar_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """``(steps, values)`` of a CSV logger file (``step,value`` lines); a step logged twice (a run
-    resumed past an evaluation it had logged) keeps its last value; unreadable lines are skipped."""
-    by_step: dict[int, float] = {}
-    for line in path.read_text().splitlines():
-        step, _, value = line.partition(",")
-        try:
-            by_step[int(float(step))] = float(value)
-        except ValueError:
-            continue
-    steps = np.array(sorted(by_step), dtype=float)
-    return steps, np.array([by_step[int(x)] for x in steps], dtype=float)
-
-
 def _milestone_order(names: set[str], run: dict) -> list[str]:
     """``names`` in the heuristic's task order: the final evaluation's ``milestone_names``, else the
     built-in heuristic's ``condition_names`` for the run's task and variant, else sorted."""
@@ -364,7 +351,7 @@ def milestone_curves(run: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """
     where = Path(run.get("_path") or run.get("run_dir") or ".")
     files = {p.stem: p for p in sorted(where.glob("*/scalars/eval/milestone/*.csv"))}
-    curves = {name: _read_scalar_csv(p) for name, p in files.items()}
+    curves = {name: read_scalar_csv(p) for name, p in files.items()}
     curves = {name: c for name, c in curves.items() if c[0].size}
     return {name: curves[name] for name in _milestone_order(set(curves), run)} if curves else {}
 
