@@ -222,7 +222,7 @@ def mixed_budgets(cells: dict[tuple[str, str, str], Cell]) -> list[str]:
 
 
 def read_scalar_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """``(steps, values)`` of a CSV logger file (``step,value`` lines); a step logged twice (a run
+    r"""``(steps, values)`` of a CSV logger file (``step,value`` lines); a step logged twice (a run
     resumed past an evaluation it had logged) keeps its last value; unreadable lines are skipped.
 
     Examples:
