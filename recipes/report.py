@@ -3,8 +3,10 @@
 Writes ``report/report.md`` (Table I / Table II-style markdown, Max and AUC as mean ± std over
 seeds, Norm), ``curves_<task>.png`` (Fig. 3), ``segments_<task>.png`` (Fig. 4, where
 ``sherpa-seg<n>`` runs exist), ``heuristics_<task>.png`` (Fig. 5, where runs with both heuristic
-variants exist), the presets, final-actor (the actor against its heuristic on the same
-500 episodes) and milestone tables where runs have an ``eval_*.json``, and ``results.json``. ``--wandb`` also logs the tables (``wandb.Table``) and
+variants exist), ``milestones_<task>.png`` (where episodes stall) and ``critics_<task>.png``
+(each run's critic loss and, where logged, its critic range), the presets, final-actor (the
+actor against its heuristic on the same 500 episodes) and milestone tables where runs have an
+``eval_*.json``, and ``results.json``. ``--wandb`` also logs the tables (``wandb.Table``) and
 figures to a W&B run (offline without an API key, or with ``WANDB_MODE=offline``).
 
 ``--archive`` first copies every run's record (configs, summaries, ``eval_*.json``, logs, CSV

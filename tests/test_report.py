@@ -534,7 +534,7 @@ def test_speed_table_compares_the_first_success_step_on_the_episodes_both_solved
     assert row["solved, then undone by the end (actor / heuristic)"] == "2 / 1"
 
 
-def test_the_critics_figure_reads_each_runs_critic_loss_and_logged_range(tmp_path):
+def test_the_critics_figure_reads_each_runs_critic_loss_and_logged_range(tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
     from torchrl_sherpa.cells import run_scalar
@@ -558,10 +558,93 @@ def test_the_critics_figure_reads_each_runs_critic_loss_and_logged_range(tmp_pat
     assert run_scalar(runs[("sac_her", 0)], "loss_qvalue") is None
     assert _return_range(runs[("sherpa", 0)]) == (-20.0, 0.0)
     assert _return_range(runs[("sac_her", 0)]) is None  # no config beside it
+    figs = _capture_figures(monkeypatch)
     out = write_report(tmp_path, tmp_path / "report")
     assert [f.name for f in out["figures"] if f.name.startswith("critics")] == ["critics_FetchStack-v0.png"]
     assert (tmp_path / "report/critics_FetchStack-v0.png").stat().st_size > 10_000
     assert "![critics_FetchStack-v0](critics_FetchStack-v0.png)" in (tmp_path / "report/report.md").read_text()
+    fig = figs["critics_FetchStack-v0.png"]
+    losses = [a for a in fig.axes if a.get_visible() and a.get_ylabel() == "critic loss"]
+    assert [a.get_title() for a in losses] == ["sherpa"]  # sac_her logged no loss: no panel
+    assert np.allclose(losses[0].get_ylim(), (0.2 / 1.5, 400.0 * 1.5))
+    assert [ln.get_ydata()[-1] for ln in losses[0].get_lines()] == [0.3, 400.0]
+    (values,) = [a for a in fig.axes if a.get_visible() and a.get_ylabel() == "critic value"]
+    lines = values.get_lines()
+    assert sorted(float(ln.get_ydata()[-1]) for ln in lines[:4]) == [-21.0, -21.0, -3.0, 4000.0]
+    assert sorted(float(ln.get_ydata()[0]) for ln in lines[4:]) == [-20.0, 0.0]  # the return range's edges
+
+
+def _capture_figures(monkeypatch) -> dict:
+    """Every figure the report saves, by file name, still open for the test to read."""
+    from matplotlib.figure import Figure
+
+    figs, save = {}, Figure.savefig
+
+    def savefig(self, path, *args, **kwargs):
+        figs[Path(path).name] = self
+        return save(self, path, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    return figs
+
+
+def test_the_critics_figure_keeps_to_finite_positive_losses_and_marks_non_finite_ones(tmp_path, monkeypatch):
+    from torchrl_sherpa.cells import collect
+    from torchrl_sherpa.figures import _return_range, plot_critics
+
+    def run(label, seed, loss, q=None, config=None):
+        _write(tmp_path, {**_summary("FetchStack-v0", label, seed, [0.0, 0.0, 0.2]), "total_frames": 100})
+        d = tmp_path / "FetchStack-v0" / label / "superior" / f"seed{seed}"
+        (d / "x/scalars/critic").mkdir(parents=True)
+        (d / "x/scalars/loss_qvalue.csv").write_text(loss)
+        if q:
+            (d / "x/scalars/critic/q_max.csv").write_text(q)
+            (d / "x/scalars/critic/q_min.csv").write_text(q)
+        if config is not None:
+            (d / "config.yaml").write_text(config)
+
+    run("sherpa", 0, "0,1.0\n50,nan\n100,0.3\n", q="0,1\n50,inf\n100,2\n", config="optim: {gamma: 0.95\n")
+    run("sherpa", 1, "0,2.0\n50,inf\n100,0.5\n")
+    run("iq_learn", 0, "0,-5\n50,-2\n100,-1\n")  # negative by design: not on a log scale
+    run("herpa", 0, "100,0.25\n")  # one point
+    figs = _capture_figures(monkeypatch)
+    cells = collect(load_summaries(tmp_path))
+    assert _return_range(cells[("FetchStack-v0", "sherpa", "superior")].runs[0]) is None  # malformed config
+    assert plot_critics(cells, "FetchStack-v0", "superior", tmp_path / "c.png") == tmp_path / "c.png"
+    fig = figs["c.png"]
+    tops = {a.get_title(): a for a in fig.axes if a.get_visible() and a.get_ylabel() == "critic loss"}
+    assert sorted(tops) == ["herpa", "sherpa"]
+    assert np.allclose(tops["sherpa"].get_ylim(), (0.25 / 1.5, 2.0 * 1.5))  # the finite positive values only
+    solid = [ln for ln in tops["sherpa"].get_lines() if ln.get_linestyle() == "-"]
+    assert [ln.get_ydata().tolist() for ln in solid] == [[1.0, 0.3], [2.0, 0.5]]
+    crosses = [ln for ln in tops["sherpa"].get_lines() if ln.get_marker() == "x"]
+    assert [ln.get_xdata().tolist() for ln in crosses] == [[50.0], [50.0]]
+    assert [ln.get_marker() for ln in tops["herpa"].get_lines()] == ["."]
+    # the logged range is drawn without a config to give its edges (sherpa seed 0's is malformed)
+    values = [a for a in fig.axes if a.get_visible() and a.get_ylabel() == "critic value"]
+    assert len(values) == 1 and [ln.get_ydata().tolist() for ln in values[0].get_lines()] == [[1.0, 2.0]] * 2
+    # only non-positive losses: no figure
+    cells = {k: v for k, v in cells.items() if k[1] == "iq_learn"}
+    assert plot_critics(cells, "FetchStack-v0", "superior", tmp_path / "none.png") is None
+
+
+def test_run_scalar_merges_the_scalars_of_a_resume_under_another_exp_name(tmp_path):
+    from torchrl_sherpa.cells import read_scalar_csv, run_scalar
+    from torchrl_sherpa.screening import milestone_curves
+
+    first, second = tmp_path / "a_first/scalars", tmp_path / "resumed/scalars"
+    for d, text in ((first, "0,1.0\n100,2.0\n"), (second, "100,5.0\n150,3.0\ninf,9\n")):
+        (d / "eval/milestone").mkdir(parents=True)
+        (d / "loss_qvalue.csv").write_text(text)
+        (d / "eval/milestone/grasp.csv").write_text(text)
+    os.utime(first / "loss_qvalue.csv", (1_000, 1_000))  # written first, whatever the names' order
+    os.utime(second / "loss_qvalue.csv", (2_000, 2_000))
+    steps, values = run_scalar({"_path": str(tmp_path)}, "loss_qvalue")
+    assert steps.tolist() == [0, 100, 150] and values.tolist() == [1.0, 5.0, 3.0]  # the resume wins step 100
+    os.utime(first / "loss_qvalue.csv", (3_000, 3_000))
+    assert run_scalar({"_path": str(tmp_path)}, "loss_qvalue")[1].tolist() == [1.0, 2.0, 3.0]
+    assert milestone_curves({"_path": str(tmp_path), "task": "FetchStack-v0"})["grasp"][0].tolist() == [0, 100, 150]
+    assert read_scalar_csv(first / "loss_qvalue.csv", second / "loss_qvalue.csv")[1].tolist() == [1.0, 5.0, 3.0]
 
 
 def test_no_critics_figure_without_a_logged_critic_loss(tmp_path):

@@ -29,8 +29,8 @@ from torchrl_sherpa.training.methods import get_method
 from torchrl_sherpa.training.rundir import RunDir
 
 __all__ = ["CATEGORIES", "Cell", "ORDER", "category", "collect", "fmt", "heuristic_success", "is_ablation",
-           "load_summaries", "mean_over_seeds", "mixed_budgets", "read_scalar_csv", "run_scalar", "segment_bases",
-           "segment_runs", "sort_labels", "tasks_of", "variants_of"]
+           "load_summaries", "mean_over_seeds", "mixed_budgets", "read_scalar_csv", "run_scalar", "scalar_files",
+           "segment_bases", "segment_runs", "sort_labels", "tasks_of", "variants_of"]
 
 log = logging.getLogger(__name__)
 
@@ -221,27 +221,47 @@ def mixed_budgets(cells: dict[tuple[str, str, str], Cell]) -> list[str]:
     return lines
 
 
-def read_scalar_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    r"""``(steps, values)`` of a CSV logger file (``step,value`` lines); a step logged twice (a run
-    resumed past an evaluation it had logged) keeps its last value; unreadable lines are skipped.
+def read_scalar_csv(*paths: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    r"""``(steps, values)`` of CSV logger files (``step,value`` lines), merged by step in the order
+    given; a step logged twice (a run resumed past an evaluation it had logged, or a resume that
+    logs under a new ``logger.exp_name``) keeps its last value; unreadable lines (a non-finite
+    step among them) are skipped. Values may be ``nan`` or ``inf``: a diverged loss is data.
 
     Examples:
         >>> import tempfile
         >>> p = Path(tempfile.mkdtemp()) / "loss.csv"
-        >>> _ = p.write_text("0,1.5\n1000,2.0\nbad line\n1000,3.0\n")
+        >>> _ = p.write_text("0,1.5\n1000,2.0\nbad line\ninf,9\n1000,3.0\n")
         >>> steps, values = read_scalar_csv(p)
         >>> steps.tolist(), values.tolist()
         ([0.0, 1000.0], [1.5, 3.0])
     """
     by_step: dict[int, float] = {}
-    for line in Path(path).read_text().splitlines():
-        step, _, value = line.partition(",")
-        try:
-            by_step[int(float(step))] = float(value)
-        except ValueError:
-            continue
+    for path in paths:
+        for line in Path(path).read_text().splitlines():
+            step, _, value = line.partition(",")
+            try:
+                by_step[int(float(step))] = float(value)
+            except (ValueError, OverflowError):
+                continue
     steps = np.array(sorted(by_step), dtype=float)
     return steps, np.array([by_step[int(x)] for x in steps], dtype=float)
+
+
+def scalar_files(run: dict, pattern: str) -> dict[str, list[Path]]:
+    """The CSV scalar files of a run matching ``pattern`` under ``*/scalars/`` beside its summary,
+    by file name stem, each list oldest first (by modification time, then path): a run resumed under
+    another ``logger.exp_name`` has two ``scalars/`` folders, and :func:`read_scalar_csv` of the list
+    lets the later one win a step both logged.
+
+    Examples:
+        >>> scalar_files({"_path": "/nonexistent"}, "eval/milestone/*.csv")
+        {}
+    """
+    where = Path(run.get("_path") or run.get("run_dir") or ".")
+    files: dict[str, list[Path]] = {}
+    for path in sorted(where.glob(f"*/scalars/{pattern}"), key=lambda p: (p.stat().st_mtime, str(p))):
+        files.setdefault(path.stem, []).append(path)
+    return files
 
 
 def run_scalar(run: dict, name: str) -> tuple[np.ndarray, np.ndarray] | None:
@@ -253,9 +273,6 @@ def run_scalar(run: dict, name: str) -> tuple[np.ndarray, np.ndarray] | None:
         >>> run_scalar({"_path": "/nonexistent"}, "loss_qvalue") is None
         True
     """
-    where = Path(run.get("_path") or run.get("run_dir") or ".")
-    for path in sorted(where.glob(f"*/scalars/{name}.csv")):
-        curve = read_scalar_csv(path)
-        if curve[0].size:
-            return curve
-    return None
+    paths = scalar_files(run, f"{name}.csv").get(Path(name).name, [])
+    curve = read_scalar_csv(*paths)
+    return curve if curve[0].size else None

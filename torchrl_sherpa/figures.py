@@ -6,8 +6,8 @@
 * :func:`plot_milestones`: where episodes stall, the share of in-run eval episodes at each of the
   heuristic's milestones over env steps, one panel per label;
 * :func:`plot_critics`: the critics over env steps, one panel per label and a line per seed: the
-  critic loss (every run logs it) and, where a run logged ``critic/*``
-  (:class:`~torchrl_sherpa.training.observers.CriticRange`), the largest and smallest value on the
+  critic loss (where a method logs one: BC, ValueDICE and DemoDICE do not) and, where a run logged
+  ``critic/*`` (:class:`~torchrl_sherpa.training.observers.CriticRange`), the largest and smallest value on the
   update batch against the return range: a diverged critic shows here.
 
 Each returns the path it wrote, or ``None`` where its runs do not exist.
@@ -174,26 +174,37 @@ def plot_milestones(cells, task: str, variant: str, path: Path) -> Path | None:
 
 def _return_range(run: dict) -> tuple[float, float] | None:
     """The run's return range (:func:`~torchrl_sherpa.training.levers.target_clip_range`) from the
-    config beside its summary; ``None`` if that cannot be read or γ >= 1."""
+    config beside its summary; ``None`` if that cannot be read (missing or malformed) or γ >= 1."""
+    import yaml
+
     from torchrl_sherpa.training.levers import target_clip_range
     from torchrl_sherpa.training.rundir import RunDir
 
     try:
         cfg = RunDir(run.get("_path") or run.get("run_dir") or ".").current_config()
         return target_clip_range(cfg) if float(cfg.optim.gamma) < 1.0 else None
-    except (ValueError, OSError, AttributeError, KeyError, TypeError, ZeroDivisionError):
+    except (ValueError, OSError, AttributeError, KeyError, TypeError, ZeroDivisionError, yaml.YAMLError):
         return None
+
+
+def _finite(x: np.ndarray, y: np.ndarray, positive: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    keep = np.isfinite(y) & (y > 0) if positive else np.isfinite(y)
+    return x[keep], y[keep]
 
 
 def plot_critics(cells, task: str, variant: str, path: Path) -> Path | None:
     """The critics of every run of ``task``: one column per label, a line per seed. Top row: the
-    critic loss (``loss_qvalue``, log scale, one scale for every panel); bottom row, where runs logged ``critic/*``: the
-    largest (solid) and smallest (dashed) critic value on the update batch, symlog scale, with the
-    return range's edges as grey lines. ``None`` if no run of ``task`` logged a critic loss."""
+    critic loss (``loss_qvalue``) on one log scale for every panel, drawn from its finite positive
+    values, a non-finite loss as a red cross on the panel's top edge; labels whose loss is never
+    positive (IQ-Learn's is negative by design) and those that log none (BC, ValueDICE,
+    DemoDICE) have no panel. Bottom row, where runs logged ``critic/*``: the largest (solid) and
+    smallest (dashed) critic value on the update batch, symlog scale, with the return range's
+    edges as grey lines where the run's config gives them. ``None`` if no run of ``task`` has a
+    positive critic loss."""
     panels = []
     for lab in sort_labels(lab for (t, lab, v) in cells if t == task and v == variant and lab != "heuristic"):
         runs = [(int(r["seed"]), r, run_scalar(r, "loss_qvalue")) for r in cells[(task, lab, variant)].runs]
-        runs = [(seed, r, loss) for seed, r, loss in runs if loss is not None]
+        runs = [(seed, r, loss) for seed, r, loss in runs if loss is not None and _finite(*loss, positive=True)[0].size]
         if runs:
             panels.append((lab, runs))
     if not panels:
@@ -211,24 +222,32 @@ def plot_critics(cells, task: str, variant: str, path: Path) -> Path | None:
     fig, axes = plt.subplots(blocks * per, cols, figsize=(max(6.0, 4.0 * cols), 3.0 * blocks * per + 0.5), dpi=100,
                              squeeze=False)
     steps = FuncFormatter(lambda v, _: f"{v / 1000:g}k" if v else "0")
-    losses = np.concatenate([np.maximum(loss[1], 1e-6) for _, runs in panels for _, _, loss in runs])
+    losses = np.concatenate([_finite(*loss, positive=True)[1] for _, runs in panels for _, _, loss in runs])
     shared = (float(losses.min()) / 1.5, float(losses.max()) * 1.5)  # one scale: a diverged run stands out
     for k, (lab, runs) in enumerate(panels):
         top = axes[(k // cols) * per, k % cols]
         for i, (seed, r, (x, y)) in enumerate(sorted(runs, key=lambda t: t[0])):
-            top.plot(x, np.maximum(y, 1e-6), color=f"C{i}", lw=1, label=f"seed {seed}")
+            fx, fy = _finite(x, y, positive=True)
+            top.plot(fx, fy, color=f"C{i}", lw=1, marker="." if fx.size == 1 else None, label=f"seed {seed}")
+            bad = x[~np.isfinite(y)]
+            if bad.size:
+                top.plot(bad, np.full(bad.size, shared[1]), "x", color="red", ms=6, clip_on=False,
+                         label=f"seed {seed} non-finite")
         top.set_yscale("log")
         top.set_ylim(*shared)
         top.set_title(lab, fontsize=9)
         top.set_ylabel("critic loss", fontsize=8)
         if ranged:
             low = axes[(k // cols) * per + 1, k % cols]
-            edges = set()
+            edges, drawn = set(), False
             for i, (seed, r, _) in enumerate(sorted(runs, key=lambda t: t[0])):
                 hi, lo = run_scalar(r, "critic/q_max"), run_scalar(r, "critic/q_min")
                 if hi is not None and lo is not None:
-                    low.plot(*hi, color=f"C{i}", lw=1, label=f"seed {seed} max")
-                    low.plot(*lo, color=f"C{i}", lw=1, ls="--", label=f"seed {seed} min")
+                    for curve, ls, name in ((hi, "-", "max"), (lo, "--", "min")):
+                        fx, fy = _finite(*curve)
+                        low.plot(fx, fy, color=f"C{i}", lw=1, ls=ls, marker="." if fx.size == 1 else None,
+                                 label=f"seed {seed} {name}")
+                    drawn = True
                     edges.update(_return_range(r) or ())
             for e in edges:
                 low.axhline(e, color="0.5", lw=0.8)
@@ -236,7 +255,7 @@ def plot_critics(cells, task: str, variant: str, path: Path) -> Path | None:
             low.set_ylabel("critic value", fontsize=8)
             low.xaxis.set_major_formatter(steps)
             low.grid(alpha=0.3)
-            if edges:
+            if drawn:
                 low.legend(fontsize=6, loc="best")
             else:
                 low.set_visible(False)

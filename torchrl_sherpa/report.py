@@ -16,8 +16,10 @@
 * **The critics** (``critics_<task>.png``): per label and seed, the critic loss over env steps
   and, where logged, the critics' largest and smallest values against the return range.
 
-Tables I and II and the figures are read from ``summary.json`` files: ``task``, ``label``,
-``variant``, ``seed``, ``eval_curve``, ``max_success``, ``auc``, ``heuristic_success``. The
+Tables I and II and the curves are read from ``summary.json`` files: ``task``, ``label``,
+``variant``, ``seed``, ``eval_curve``, ``max_success``, ``auc``, ``heuristic_success``; the
+milestone and critics figures from the CSV scalars beside them (and each run's ``config.yaml``
+for the return range). The
 presets, final-actor and milestone tables (:mod:`~torchrl_sherpa.screening`) also read each
 run's final 500-episode ``eval_*.json`` (``recipes/eval_run.py``); where those kept each
 episode (``outcomes=true``), the actors of two labels are also paired with each other on the

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from torchrl_sherpa.cells import read_scalar_csv
+from torchrl_sherpa.cells import read_scalar_csv, scalar_files
 from torchrl_sherpa.envs import TASKS
 from torchrl_sherpa.evaluation import first_other_episode
 from torchrl_sherpa.metrics import mcnemar_exact, paired_counts
@@ -349,9 +349,7 @@ def milestone_curves(run: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         >>> milestone_curves({"_path": "/nonexistent", "task": "FetchStack-v0"})
         {}
     """
-    where = Path(run.get("_path") or run.get("run_dir") or ".")
-    files = {p.stem: p for p in sorted(where.glob("*/scalars/eval/milestone/*.csv"))}
-    curves = {name: read_scalar_csv(p) for name, p in files.items()}
+    curves = {name: read_scalar_csv(*paths) for name, paths in scalar_files(run, "eval/milestone/*.csv").items()}
     curves = {name: c for name, c in curves.items() if c[0].size}
     return {name: curves[name] for name in _milestone_order(set(curves), run)} if curves else {}
 
