@@ -3,7 +3,9 @@
 Plays the actor of the run's latest checkpoint (``checkpoint=<ckpt dir>`` for another), alone
 and deterministic, on ``episodes`` seeded episodes; ``heuristic=true`` also plays the run's
 heuristic on the same episodes. Prints the rates with 95% Wilson intervals and writes them as
-JSON (``out=...``, default ``<run>/eval_<frames>frames_<episodes>ep_seed<seed>.json``).
+JSON (``out=...``, default ``<run>/eval_<frames>frames_<episodes>ep_seed<seed>.json``, with
+``_<n>envs`` before ``.json`` for another ``num_envs`` than 10; a file there that holds more, such
+as the heuristic's play or the per-episode outcomes, is kept and the result goes beside it).
 ``outcomes=true`` also says how the episodes went: steps to success, discounted return (at
 ``gamma=``, default the run's ``optim.gamma``), near misses, and per-episode figures in the JSON.
 Both players' episodes are checked against the heuristic's milestone conditions: the share of
@@ -12,10 +14,8 @@ episodes that reached each is printed and written (``milestones_reached``): wher
 
 from __future__ import annotations
 
-import json
 import sys
 import time
-from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
@@ -57,9 +57,7 @@ def main(cfg: DictConfig) -> None:
         print(f"eval_run: {err}", file=sys.stderr)
         sys.exit(2)
     result["wall_time_s"] = time.perf_counter() - t0
-    out = Path(cfg.out or RunDir(cfg.run).eval_path(result["frames"], result["episodes"], cfg.seed))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
+    out = RunDir(cfg.run).write_eval(result, cfg.out)
     print(_line(f"{result['task']} {result['label']} actor at {result['frames']} frames", result))
     names = result.get("milestone_names") or []
     if names:

@@ -45,3 +45,20 @@ def test_max_is_mean_of_per_seed_peaks():
 def test_wilson():
     lo, hi = wilson_interval(500, 500)
     assert hi == pytest.approx(1.0) and 0.99 < lo < 1.0
+
+
+def test_mcnemar_exact_is_exact_past_a_float_power_of_two():
+    import math
+
+    from torchrl_sherpa.metrics import mcnemar_exact
+
+    # small counts: the binomial tail written out
+    assert mcnemar_exact(3, 0) == pytest.approx(2 * 1 / 8)
+    assert mcnemar_exact(2, 5) == mcnemar_exact(5, 2) == pytest.approx(2 * (1 + 7 + 21) / 128)
+    # more than 1,023 discordant episodes (2.0**n overflowed a float): the tail is exact, and the
+    # normal approximation agrees at this size
+    n, k = 1100, 500
+    z = (k + 0.5 - n / 2) / math.sqrt(n / 4)
+    assert mcnemar_exact(600, 500) == pytest.approx(0.0028195, rel=1e-4)
+    assert mcnemar_exact(k, n - k) == pytest.approx(math.erfc(-z / math.sqrt(2)), rel=0.02)
+    assert mcnemar_exact(520, 510) == pytest.approx(0.7792, abs=1e-4) and mcnemar_exact(5000, 0) == 0.0

@@ -107,6 +107,84 @@ def test_the_heuristic_cache_key_hashes_the_evaluation_module_itself(monkeypatch
     assert run_eval.heuristic_cache_key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95) != before
 
 
+@pytest.mark.parametrize("changed", ["make.py", "long_horizon.py", "metrics.py", "run_eval.py"])
+def test_the_heuristic_cache_key_hashes_the_tasks_and_the_measuring_code(monkeypatch, changed):
+    # a task's episode length, success reader or simulator (the envs package), the cached
+    # interval (metrics) and the cache's own reading: a change to any of them is a miss
+    import torchrl_sherpa.training.run_eval as run_eval
+
+    before = run_eval.heuristic_cache_key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95)
+    real = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda self: real(self) + (b"#" if self.name == changed else b""))
+    assert run_eval.heuristic_cache_key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95) != before
+
+
+def test_the_heuristic_cache_key_tells_discounts_apart_to_the_last_digit():
+    import torchrl_sherpa.training.run_eval as run_eval
+
+    key = run_eval.heuristic_cache_key
+    assert key("FetchReach-v4", "superior", None, 0, 4, 2, 0.9999995) != key("FetchReach-v4", "superior", None, 0, 4, 2, 1.0)
+    assert "_g0.95_" in key("FetchReach-v4", "superior", None, 0, 4, 2, 0.95)
+
+
+def test_a_cached_heuristic_on_other_episodes_names_its_cache_file(tiny_sweep, tmp_path):
+    import torchrl_sherpa.training.run_eval as run_eval
+
+    run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0"
+    evaluate_run(run, episodes=4, num_envs=2, heuristic=True, heuristic_cache=tmp_path)
+    (entry,) = tmp_path.glob("*.json")
+    h = json.loads(entry.read_text())
+    h["outcomes"]["per_episode"]["goal_distance_start"][1] += 0.01  # as if the task had changed since
+    entry.write_text(json.dumps(h))
+    with pytest.raises(RuntimeError, match=f"episode 1 is not the same.*cache file {entry}: delete it"):
+        evaluate_run(run, episodes=4, num_envs=2, heuristic=True, heuristic_cache=tmp_path)
+    assert run_eval.heuristic_cache_key  # the entry's name is the key's
+
+
+def test_load_actor_refuses_another_runs_checkpoint(tiny_sweep):
+    from torchrl_sherpa.checkpoint import CheckpointError
+
+    runs = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior"
+    other = sorted((runs / "seed1" / "checkpoints").glob("ckpt_*"))[-1]
+    with pytest.raises(CheckpointError, match=r"written by a run with seed=1, but this run has seed=0"):
+        evaluate_run(runs / "seed0", episodes=1, num_envs=1, checkpoint=other)
+    with pytest.raises(CheckpointError, match="seed=1, but this run has seed=0"):
+        load_actor(runs / "seed0", make_env("FetchReach-v4"), checkpoint=other)
+
+
+def test_evaluate_run_names_a_bad_seed_device_or_gamma(tiny_sweep):
+    run = tiny_sweep / "FetchReach-v4" / "sherpa" / "superior" / "seed0"
+    for kwargs, match in (({"seed": -1}, "seed=-1: the evaluation env's seed must be an integer >= 0"),
+                          ({"seed": 1.5}, "seed=1.5"),
+                          ({"device": "gpu0"}, "device='gpu0' is no device"),
+                          ({"gamma": "abc"}, "gamma='abc': the outcomes' discount must be a number in"),
+                          ({"gamma": True}, "gamma=True"), ({"gamma": 1.5}, "gamma=1.5")):
+        with pytest.raises(ValueError, match=match):
+            evaluate_run(run, episodes=1, num_envs=1, **kwargs)
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="device='cuda': CUDA is not available here"):
+            evaluate_run(run, episodes=1, num_envs=1, device="cuda")
+    assert evaluate_run(run, episodes=1, num_envs=1, device="auto")["episodes"] == 1
+
+
+def test_write_eval_keeps_a_fuller_evaluation_and_names_other_env_counts(tmp_path):
+    from torchrl_sherpa.training import RunDir
+
+    rd = RunDir(tmp_path)
+    full = {"frames": 200, "episodes": 4, "seed": 0, "num_envs": 10, "success": 0.5, "heuristic": {},
+            "paired": {}, "outcomes": {"per_episode": {}}}
+    assert rd.write_eval(full) == tmp_path / "eval_200frames_4ep_seed0.json"
+    quick = {k: v for k, v in full.items() if k not in ("heuristic", "paired", "outcomes")}
+    kept = rd.write_eval({**quick, "success": 0.75})
+    assert kept.parent == tmp_path and kept.name.startswith("eval_200frames_4ep_seed0.2") and kept.suffix == ".json"
+    assert json.loads((tmp_path / "eval_200frames_4ep_seed0.json").read_text())["success"] == 0.5
+    assert json.loads(kept.read_text())["success"] == 0.75
+    rd.write_eval({**full, "success": 0.25})  # as full as the one there: replaces it
+    assert json.loads((tmp_path / "eval_200frames_4ep_seed0.json").read_text())["success"] == 0.25
+    assert rd.write_eval({**full, "num_envs": 20}).name == "eval_200frames_4ep_seed0_20envs.json"
+    assert not list(tmp_path.glob("*.tmp"))  # written through a temporary file, replaced at once
+
+
 def test_evaluate_run_refuses_to_pair_episodes_that_are_not_the_same(tiny_sweep, monkeypatch):
     import torchrl_sherpa.training.run_eval as run_eval
 

@@ -97,16 +97,16 @@ def mcnemar_exact(only_a: int, only_b: int) -> float:
     p-value is twice its lower tail, capped at 1 (1.0 with no discordant pair).
 
     Examples:
-        >>> round(mcnemar_exact(27, 19), 3), mcnemar_exact(0, 0)
-        (0.302, 1.0)
+        >>> round(mcnemar_exact(27, 19), 3), mcnemar_exact(0, 0), round(mcnemar_exact(600, 500), 5)
+        (0.302, 1.0, 0.00282)
     """
     if only_a < 0 or only_b < 0:
         raise ValueError(f"mcnemar_exact: counts must be >= 0, got {only_a}, {only_b}.")
     n, k = only_a + only_b, min(only_a, only_b)
     if n == 0:
         return 1.0
-    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
-    return min(1.0, 2.0 * tail)
+    # in integers: a float 2.0**n overflows past 1,023 discordant pairs; int / int divides exactly
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2**n)
 
 
 def paired_counts(wins_a: Sequence[bool], wins_b: Sequence[bool]) -> tuple[int, int, int, int]:

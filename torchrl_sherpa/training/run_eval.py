@@ -10,8 +10,9 @@ the exact McNemar p-value). :func:`evaluate_heuristic` is the heuristic alone (t
 
 Every run of a sweep that shares a task, heuristic and evaluation seed plays its heuristic on the
 same episodes; ``heuristic_cache=<dir>`` keeps those outcomes once and reads them back (keyed by
-the task, the heuristic's id and the hash of its code's file, the seed, episodes, envs, γ and the
-simulator and package versions), which halves the cost of evaluating a sweep.
+the task, the heuristic's id, the seed, episodes, envs, γ, the package versions and the hash of
+the code that decides the episodes: the heuristic's file, the heuristics and envs packages, the
+evaluation and metrics modules and this one), which halves the cost of evaluating a sweep.
 """
 
 from __future__ import annotations
@@ -29,14 +30,16 @@ from torchrl.envs.utils import ExplorationType
 
 from torchrl_sherpa.counts import is_count
 from torchrl_sherpa import evaluation as evaluation_module
-from torchrl_sherpa.checkpoint import load_checkpoint
+from torchrl_sherpa.checkpoint import CheckpointError, load_checkpoint
 from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.evaluation import evaluate, first_other_episode, milestone_checks
 from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.metrics import mcnemar_exact, paired_counts
 from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.methods import get_method, make_actor_and_losses
+from torchrl_sherpa.training.config import resolve_device
 from torchrl_sherpa.training.rundir import RunDir
+from torchrl_sherpa.training.validation import check_device
 
 __all__ = ["check_counts", "evaluate_heuristic", "evaluate_run", "heuristic_cache_key", "load_actor"]
 
@@ -90,10 +93,26 @@ def load_actor(run_dir: str | os.PathLike, env, device: str = "cpu", checkpoint:
     rundir, cfg = _learned_run(run_dir)
     path = _checkpoint(rundir, checkpoint)
     actor, _, loss, _ = make_actor_and_losses(cfg, env, device)
-    state = load_checkpoint(path)
+    try:
+        state = load_checkpoint(path)
+    except CheckpointError as err:
+        raise CheckpointError(f"{err} (to evaluate another checkpoint of this run: "
+                              f"checkpoint={rundir.checkpoints_dir}/ckpt_<frames>)") from err
+    _check_same_run(state, cfg, path)
     loss.load_state_dict(_loss_state(state))
     actor.eval()
     return actor, int(state["frames"])
+
+
+def _check_same_run(state: dict, cfg, path: Path) -> None:
+    """Refuse a checkpoint written by another run (another task, method or training seed): its
+    result would be filed, and reported, as this run's. Checkpoints that predate these keys pass."""
+    for key, want in (("task", cfg.env.task), ("method", cfg.method), ("seed", cfg.get("seed"))):
+        have = state.get(key)
+        if have is not None and want is not None and have != want:
+            raise CheckpointError(f"checkpoint={str(path)!r} was written by a run with {key}={have!r}, but this "
+                                  f"run has {key}={want!r}: give one of this run's checkpoints (or none, the "
+                                  "latest), or evaluate the run that wrote it.")
 
 
 def evaluate_heuristic(
@@ -128,6 +147,12 @@ def evaluate_heuristic(
             "milestone_names": _names(heuristic), **played.to_dict(outcomes=outcomes_gamma is not None)}
 
 
+def _check_gamma_value(gamma) -> None:
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 <= float(gamma) <= 1.0:
+        raise ValueError(f"gamma={gamma!r}: the outcomes' discount must be a number in [0, 1] "
+                         "(or null: the run's optim.gamma).")
+
+
 def check_counts(episodes, num_envs) -> None:
     """A ``ValueError`` naming ``episodes`` or ``num_envs`` unless each is an integer >= 1: what
     :func:`evaluate_heuristic` and :func:`evaluate_run` check first.
@@ -155,23 +180,30 @@ def heuristic_cache_key(task: str, variant: str, source: str | None, seed: int, 
     """
     code = b"".join(f.read_bytes() for f in _keyed_files(task, variant, source, seed))
     versions = []
-    for pkg in ("torchrl_sherpa", "torch", "torchrl", "gymnasium", "gymnasium-robotics", "mujoco", "panda-gym", "pybullet"):
+    for pkg in ("torchrl_sherpa", "torch", "torchrl", "tensordict", "gymnasium", "gymnasium-robotics", "mujoco",
+                "panda-gym", "pybullet"):
         try:
             versions.append(f"{pkg}={importlib.metadata.version(pkg)}")
         except importlib.metadata.PackageNotFoundError:
             pass
     digest = hashlib.sha1(code + ";".join(versions).encode()).hexdigest()[:16]
-    return f"{task}_{heuristic_id(variant, source)}_seed{seed}_{episodes}ep_{num_envs}envs_g{gamma:g}_{digest}.json"
+    return f"{task}_{heuristic_id(variant, source)}_seed{seed}_{episodes}ep_{num_envs}envs_g{float(gamma)!r}_{digest}.json"
 
 
 def _keyed_files(task: str, variant: str, source: str | None, seed: int) -> list[Path]:
     """The files whose code :func:`heuristic_cache_key` hashes: the heuristic's own file (a
-    user's, or a built-in one), every file of the built-in heuristics package, and the evaluation
-    module's (what an episode's outcomes hold; its own file, not the file of the decorator that
-    wraps :func:`~torchrl_sherpa.evaluation.evaluate`)."""
+    user's, or a built-in one), every file of the built-in heuristics package and of the envs
+    package (the tasks, their episode lengths and success readers, the simulators this project
+    builds), the evaluation module's (what an episode's outcomes hold; its own file, not the file
+    of the decorator that wraps :func:`~torchrl_sherpa.evaluation.evaluate`), this module's and
+    the metrics' (the cached interval)."""
+    from torchrl_sherpa import envs as envs_package
+    from torchrl_sherpa import metrics as metrics_module
+
     files = [Path(inspect.getfile(type(build_heuristic(task, variant, source, seed=seed))))]
     files += sorted(Path(inspect.getfile(build_heuristic)).parent.glob("*.py"))
-    files.append(Path(inspect.getfile(evaluation_module)))
+    files += sorted(Path(inspect.getfile(envs_package)).parent.rglob("*.py"))
+    files += [Path(inspect.getfile(m)) for m in (evaluation_module, metrics_module)] + [Path(__file__)]
     return files
 
 
@@ -199,7 +231,7 @@ def _cached_heuristic(cache: str | os.PathLike | None, task: str, cfg, n: int, s
                                   outcomes_gamma=gamma)
     path = Path(cache) / heuristic_cache_key(task, cfg.heuristic.variant, source, seed, n, num_envs, gamma)
     if path.is_file():
-        return json.loads(path.read_text())
+        return {**json.loads(path.read_text()), "_cache_file": str(path)}
     h = evaluate_heuristic(task, cfg.heuristic.variant, n, seed=seed, num_envs=num_envs, source=source,
                            outcomes_gamma=gamma)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -209,17 +241,22 @@ def _cached_heuristic(cache: str | os.PathLike | None, task: str, cfg, n: int, s
     return h
 
 
-def _check_same_episodes(actor_starts: list[float], heuristic_starts: list[float], task: str) -> None:
+def _check_same_episodes(actor_starts: list[float], heuristic_starts: list[float], task: str,
+                         cache_file: str | None = None) -> None:
     """Raise unless the actor and the heuristic started every episode at the same goal distance:
-    a paired test (McNemar) on episodes that are not the same would read as one and mean nothing."""
+    a paired test (McNemar) on episodes that are not the same would read as one and mean nothing.
+    ``cache_file``: where the heuristic's outcomes were read from, named in the error."""
+    cached = (f" The heuristic's outcomes came from the cache file {cache_file}: delete it (it may predate a "
+              "change to the task) and evaluate again." if cache_file else "")
     if len(actor_starts) != len(heuristic_starts):
         raise RuntimeError(f"{task}: the actor played {len(actor_starts)} episodes and the heuristic "
-                           f"{len(heuristic_starts)}; they cannot be paired.")
+                           f"{len(heuristic_starts)}; they cannot be paired.{cached}")
     i = first_other_episode(actor_starts, heuristic_starts)
     if i is not None:
         raise RuntimeError(f"{task}: episode {i} is not the same for the actor and the heuristic (start goal "
                            f"distance {actor_starts[i]:.6g} vs {heuristic_starts[i]:.6g}), so their outcomes cannot "
-                           "be paired; the evaluation env must reset each env once a round whatever the policy does.")
+                           "be paired; the evaluation env must reset each env once a round whatever the policy does."
+                           + cached)
 
 
 def evaluate_run(
@@ -266,9 +303,15 @@ def evaluate_run(
         (1.0, [0.839, 1.0])
     """
     check_counts(episodes, num_envs)
+    if not is_count(seed, low=0):
+        raise ValueError(f"seed={seed!r}: the evaluation env's seed must be an integer >= 0.")
+    check_device(device)
+    device = str(resolve_device(device))
     rundir, cfg = _learned_run(run_dir)
     task = cfg.env.task
     path = _checkpoint(rundir, checkpoint)
+    if gamma is not None:
+        _check_gamma_value(gamma)
     gamma = float(cfg.optim.gamma) if gamma is None else float(gamma)
     n = math.ceil(episodes / num_envs) * num_envs
     milestones = _milestones_of(cfg, seed)
@@ -280,12 +323,12 @@ def evaluate_run(
     finally:
         env.close()
     result = {"task": task, "method": cfg.method, "label": config_label(cfg), "run": str(rundir.path), "checkpoint": str(path),
-              "frames": frames, "seed": seed, "milestone_names": _names(milestones),
+              "frames": frames, "seed": seed, "num_envs": num_envs, "milestone_names": _names(milestones),
               **played.to_dict(outcomes=outcomes)}
     if heuristic:
         h = _cached_heuristic(heuristic_cache, task, cfg, n, seed, num_envs, gamma)
         _check_same_episodes(played.outcomes["goal_distance_start"].tolist(),
-                             h["outcomes"]["per_episode"]["goal_distance_start"], task)
+                             h["outcomes"]["per_episode"]["goal_distance_start"], task, h.pop("_cache_file", None))
         a_wins = played.outcomes["success"].tolist()
         h_wins = h["outcomes"]["per_episode"]["success"]
         if not outcomes:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -285,9 +286,50 @@ class RunDir:
         path = self.path / RECORD_FILE
         return json.loads(path.read_text()) if path.is_file() else None
 
-    def eval_path(self, frames: int, episodes: int, seed: int) -> Path:
-        """Where ``eval_run`` writes its JSON for a checkpoint."""
-        return self.path / f"eval_{frames}frames_{episodes}ep_seed{seed}.json"
+    def eval_path(self, frames: int, episodes: int, seed: int, num_envs: int = 10) -> Path:
+        """Where ``eval_run`` writes its JSON for a checkpoint. The episodes a seed gives depend on
+        the number of evaluation envs too, so another ``num_envs`` than the default 10 is in the
+        name (``..._seed0_20envs.json``), and such a file never replaces the default one.
+
+        Examples:
+            >>> RunDir("r").eval_path(100, 500, 0).name, RunDir("r").eval_path(100, 500, 0, 20).name
+            ('eval_100frames_500ep_seed0.json', 'eval_100frames_500ep_seed0_20envs.json')
+        """
+        envs = "" if num_envs == 10 else f"_{num_envs}envs"
+        return self.path / f"eval_{frames}frames_{episodes}ep_seed{seed}{envs}.json"
+
+    def write_eval(self, result: dict, out: str | os.PathLike | None = None) -> Path:
+        """Writes an ``eval_run`` result (atomically) to ``out`` or :meth:`eval_path`, and returns
+        where. A file there that holds what ``result`` lacks (the heuristic's play, the paired
+        counts or the per-episode outcomes a report's tables read) is kept: the result goes beside
+        it with the time in its name (``eval_..._seed0.20261225T150102.json``, which reports do
+        not read), so a quick re-check never overwrites a full evaluation.
+
+        Examples:
+            >>> import tempfile
+            >>> rd = RunDir(tempfile.mkdtemp())
+            >>> full = {"frames": 100, "episodes": 4, "seed": 0, "success": 0.5, "outcomes": {}}
+            >>> rd.write_eval(full).name
+            'eval_100frames_4ep_seed0.json'
+            >>> quick = {k: v for k, v in full.items() if k != "outcomes"}
+            >>> rd.write_eval(quick).name == "eval_100frames_4ep_seed0.json"  # the full one is kept
+            False
+            >>> json.loads(rd.eval_path(100, 4, 0).read_text())["outcomes"]
+            {}
+        """
+        path = Path(out) if out else self.eval_path(result["frames"], result["episodes"], result["seed"],
+                                                     result.get("num_envs", 10))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_file():
+            try:
+                old = json.loads(path.read_text())
+            except (OSError, ValueError):
+                old = {}  # unreadable: nothing to keep
+            lost = [k for k in ("heuristic", "paired", "outcomes") if k in old and k not in result]
+            if lost:
+                stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime())
+                path = path.with_name(f"{path.stem}.{stamp}.json")
+        return _atomic_write(path, json.dumps(result, indent=2))
 
 
 def archive_runs(root: str | os.PathLike, dest: str | os.PathLike, max_bytes: int = 5_000_000) -> list[dict]:
