@@ -69,7 +69,7 @@ def test_resume_with_only_the_run_dir_continues_as_configured(stopped_run, tmp_p
     # Hydra's log and record go to the resumed run, not to the defaults' label path under the cwd
     assert list(elsewhere.iterdir()) == []
     assert "resuming" in (stopped_run / "sherpa_sac.log").read_text()
-    assert (stopped_run / ".hydra" / "resume" / "overrides.yaml").read_text().strip() == f"- resume={stopped_run}"
+    assert (stopped_run / ".hydra" / "resume-1" / "overrides.yaml").read_text().strip() == f"- resume={stopped_run}"
     s = RunDir(stopped_run).read_summary()
     assert s.task == "FetchReach-v4" and s.total_frames == 300 and s.eval_curve["frames"] == [0, 100, 200, 300]
     assert s.resumed_from.endswith("ckpt_000000000200")
@@ -150,6 +150,119 @@ def test_resume_names_a_checkpoint_explicitly(stopped_run):
     first = list_checkpoints(stopped_run / "checkpoints")[0]
     summary = train(make_config([*SHORT, f"resume={first}"]), stopped_run / "ignored")
     assert summary["resumed_from"] == str(first) and summary["eval_curve"]["frames"] == [0, 100, 200, 300]
+    # the abandoned timeline's newer checkpoint is set aside, never resumed by resume=auto later
+    assert [p.name for p in (stopped_run / "checkpoints" / "set_aside").iterdir()] == ["ckpt_000000000200"]
+    assert [p.name[-3:] for p in list_checkpoints(stopped_run / "checkpoints")] == ["100", "200", "300"]
+    assert load_checkpoint(list_checkpoints(stopped_run / "checkpoints")[1])["frames"] == 200
+
+
+def test_a_refused_resume_leaves_a_finished_run_as_it_was(tmp_path):
+    train(make_config(SHORT), tmp_path)
+    asked = [f"resume={tmp_path}", "collector.total_frames=500", "optim.lr=0.01"]
+    with pytest.raises(ResumeRefused, match="optim.lr"):
+        train(make_config([*SHORT, *asked]), tmp_path, overrides=asked)
+    assert RunDir(tmp_path).read_summary().total_frames == 300  # still finished, still reported
+    assert not list(tmp_path.glob("summary_*frames.json"))
+
+
+def test_force_starts_over_without_the_earlier_runs_outputs(tmp_path, monkeypatch):
+    import torchrl_sherpa.training.trainer as trainer_module
+
+    train(make_config(SHORT), tmp_path)
+    (tmp_path / "eval_300frames_4ep_seed0.json").write_text("{}")
+    scalars = list(tmp_path.glob("*/scalars"))
+    assert scalars and (tmp_path / "summary.json").is_file()
+
+    def cut_off(*args, **kwargs):  # the new run dies before it writes anything
+        raise RuntimeError("cut off")
+
+    monkeypatch.setattr(trainer_module, "_run", cut_off)
+    with pytest.raises(RuntimeError, match="cut off"):
+        train(make_config([*SHORT, "force=true", "optim.lr=0.01"]), tmp_path)
+    # no old summary beside the new config: resume=auto would have returned it as the new run's
+    assert not (tmp_path / "summary.json").exists() and not list(tmp_path.glob("eval_*.json"))
+    assert not (tmp_path / "checkpoints").exists() and not any(d.exists() for d in scalars)
+    assert RunDir(tmp_path).read_config().optim.lr == 0.01
+
+
+def test_a_resume_that_sets_a_key_back_is_recorded(tmp_path):
+    rd = RunDir(tmp_path)
+    cfg = make_config(SHORT)
+    rd.write_config(cfg, fresh=True)
+    rd.write_config(OmegaConf.merge(cfg, {"collector": {"total_frames": 1000}}))
+    rd.write_config(OmegaConf.merge(cfg, {"collector": {"total_frames": 300}}))
+    assert sorted(p.name for p in tmp_path.glob("config.resume-*.yaml")) == ["config.resume-1.yaml", "config.resume-2.yaml"]
+    assert rd.current_config().collector.total_frames == 300
+    rd.write_config(OmegaConf.merge(cfg, {"collector": {"total_frames": 300}}))  # nothing new: nothing written
+    assert len(list(tmp_path.glob("config.resume-*.yaml"))) == 2
+
+
+def test_a_checkpoint_holds_the_trainers_counters_and_the_critic_monitor(stopped_run):
+    from torchrl_sherpa.training import build_run, restore_run
+
+    ckpt = list_checkpoints(stopped_run / "checkpoints")[-1]
+    state = load_checkpoint(ckpt)
+    saved = state["parts"]["trainer"]
+    assert saved["_optim_count"] > 0 and "_last_log" in saved  # when each scalar was last logged
+    assert set(state["parts"]["critics"]) == {"next_frames", "outside_since", "first_outside"}
+    run = build_run(make_config([*SHORT, f"resume={stopped_run}"]), stopped_run, start_frames=200)
+    restore_run(run, ckpt)
+    assert run.trainer._optim_count == saved["_optim_count"] and run.trainer._last_log == saved["_last_log"]
+    assert run.extras["critics"].next_frames == state["parts"]["critics"]["next_frames"] > 0
+    # a checkpoint written before these parts were saved still restores
+    del state["parts"]["trainer"], state["parts"]["critics"]
+    torch.save(state, ckpt / "state.pt")
+    fresh = build_run(make_config([*SHORT, f"resume={stopped_run}"]), stopped_run, start_frames=200)
+    restore_run(fresh, ckpt)
+    assert fresh.trainer.collected_frames == 200
+
+
+def test_a_cuda_runs_rng_state_restores_on_a_machine_without_cuda(caplog):
+    from torchrl_sherpa.training.state import _GlobalRNG
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: the state would load as it is")
+    torch.manual_seed(0)
+    state = {**_GlobalRNG().state_dict(), "torch_cuda": [torch.zeros(16, dtype=torch.uint8)]}
+    expected = torch.rand(3)
+    torch.rand(5)  # the generator moves on
+    with caplog.at_level("WARNING"):
+        _GlobalRNG().load_state_dict(state)  # TorchRL's own raises here
+    assert torch.equal(torch.rand(3), expected) and "CUDA is not available here" in caplog.text
+
+
+def test_a_same_frame_save_is_skipped_and_a_pending_nan_stops_the_save(tmp_path):
+    from types import SimpleNamespace
+
+    from torchrl_sherpa.checkpoint import save_checkpoint
+    from torchrl_sherpa.training.hooks import CheckpointHook
+
+    saved = []
+
+    def save(root, frames, keep):
+        saved.append(frames)
+        return save_checkpoint(root, frames, {"frames": frames}, keep=keep)
+
+    stepper = SimpleNamespace(pending=False)
+
+    def check_nonfinite(trainer):
+        if stepper.pending:
+            raise FloatingPointError("pending NaN")
+
+    stepper.check_nonfinite = check_nonfinite
+    run = SimpleNamespace(trainer=SimpleNamespace(collected_frames=100), rundir=SimpleNamespace(checkpoints_dir=tmp_path),
+                          state=SimpleNamespace(parts={"stepper": stepper}, save=save))
+    hook = CheckpointHook(run, every_frames=100, keep=2)
+    first = hook.save()
+    assert hook.save() == first and saved == [100]  # the closing save at the same frame: skipped
+    run.trainer.collected_frames = 150
+    stepper.pending = True
+    with pytest.raises(FloatingPointError):
+        hook.save()
+    assert saved == [100] and [p.name for p in tmp_path.iterdir()] == [first.name]
+    # the same frame written again through save_checkpoint replaces it whole, leaving nothing beside
+    save_checkpoint(tmp_path, 100, {"frames": 100, "again": True}, keep=2)
+    assert [p.name for p in tmp_path.iterdir()] == [first.name] and load_checkpoint(first)["again"]
 
 
 # 5. one process per run directory ------------------------------------------------------------------

@@ -632,19 +632,19 @@ def test_run_scalar_merges_the_scalars_of_a_resume_under_another_exp_name(tmp_pa
     from torchrl_sherpa.cells import read_scalar_csv, run_scalar
     from torchrl_sherpa.screening import milestone_curves
 
-    first, second = tmp_path / "a_first/scalars", tmp_path / "resumed/scalars"
+    # the first leg's folder sorts after the resumed one's by name, and file times say nothing
+    # (a git checkout of an archive): the legs' own steps order them
+    first, second = tmp_path / "z_first/scalars", tmp_path / "a_resumed/scalars"
     for d, text in ((first, "0,1.0\n100,2.0\n"), (second, "100,5.0\n150,3.0\ninf,9\n")):
         (d / "eval/milestone").mkdir(parents=True)
         (d / "loss_qvalue.csv").write_text(text)
         (d / "eval/milestone/grasp.csv").write_text(text)
-    os.utime(first / "loss_qvalue.csv", (1_000, 1_000))  # written first, whatever the names' order
-    os.utime(second / "loss_qvalue.csv", (2_000, 2_000))
     steps, values = run_scalar({"_path": str(tmp_path)}, "loss_qvalue")
     assert steps.tolist() == [0, 100, 150] and values.tolist() == [1.0, 5.0, 3.0]  # the resume wins step 100
-    os.utime(first / "loss_qvalue.csv", (3_000, 3_000))
-    assert run_scalar({"_path": str(tmp_path)}, "loss_qvalue")[1].tolist() == [1.0, 2.0, 3.0]
-    assert milestone_curves({"_path": str(tmp_path), "task": "FetchStack-v0"})["grasp"][0].tolist() == [0, 100, 150]
+    grasp = milestone_curves({"_path": str(tmp_path), "task": "FetchStack-v0"})["grasp"]
+    assert grasp[0].tolist() == [0, 100, 150] and grasp[1].tolist() == [1.0, 5.0, 3.0]
     assert read_scalar_csv(first / "loss_qvalue.csv", second / "loss_qvalue.csv")[1].tolist() == [1.0, 5.0, 3.0]
+    assert read_scalar_csv(second / "loss_qvalue.csv", first / "loss_qvalue.csv")[1].tolist() == [1.0, 2.0, 3.0]
 
 
 def test_no_critics_figure_without_a_logged_critic_loss(tmp_path):

@@ -249,9 +249,10 @@ def read_scalar_csv(*paths: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
 
 def scalar_files(run: dict, pattern: str) -> dict[str, list[Path]]:
     """The CSV scalar files of a run matching ``pattern`` under ``*/scalars/`` beside its summary,
-    by file name stem, each list oldest first (by modification time, then path): a run resumed under
+    by file name stem, each list in the order the legs of the run logged them: a run resumed under
     another ``logger.exp_name`` has two ``scalars/`` folders, and :func:`read_scalar_csv` of the list
-    lets the later one win a step both logged.
+    lets the later leg win a step both logged. A later leg is the one whose last step is later
+    (then its first), which holds in a copied archive too, where file times do not.
 
     Examples:
         >>> scalar_files({"_path": "/nonexistent"}, "eval/milestone/*.csv")
@@ -259,9 +260,15 @@ def scalar_files(run: dict, pattern: str) -> dict[str, list[Path]]:
     """
     where = Path(run.get("_path") or run.get("run_dir") or ".")
     files: dict[str, list[Path]] = {}
-    for path in sorted(where.glob(f"*/scalars/{pattern}"), key=lambda p: (p.stat().st_mtime, str(p))):
+    for path in sorted(where.glob(f"*/scalars/{pattern}"), key=lambda p: (*_step_span(p), str(p))):
         files.setdefault(path.stem, []).append(path)
     return files
+
+
+def _step_span(path: Path) -> tuple[float, float]:
+    """``(last step, first step)`` of a CSV scalar file; ``(-inf, -inf)`` with none."""
+    steps = read_scalar_csv(path)[0]
+    return (float(steps[-1]), float(steps[0])) if steps.size else (-math.inf, -math.inf)
 
 
 def run_scalar(run: dict, name: str) -> tuple[np.ndarray, np.ndarray] | None:

@@ -112,9 +112,14 @@ def save_checkpoint(
             f"{str(err).splitlines()[0] if str(err) else err!r}; {free / 2**20:.0f} MiB free on that disk). "
             "The partial files were removed and the older checkpoints are kept."
         ) from err
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
+    if final.exists():  # the same frame again (a run's closing save): the old one goes only once the new is in
+        old = final.with_name(f"replaced_{final.name}")  # no ckpt_* name: never listed, never loaded
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, final)
     for old in list_checkpoints(root)[: -max(int(keep), 1)]:
         shutil.rmtree(old, ignore_errors=True)
     return final

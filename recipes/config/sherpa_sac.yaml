@@ -12,7 +12,8 @@ hydra:
   run:
     # resume=<run dir> works in that run (its log and .hydra/ too); otherwise the label path
     dir: ${run_dir:${resume},'runs/${env.task}/${run_label:${method},${phase_reward},${relay.num_segments},${preset}}/${heuristic_id:${heuristic.variant},${heuristic.source}}/seed${seed}'}
-  output_subdir: ${hydra_subdir:${resume}}  # .hydra, or .hydra/resume for resume=<run dir>
+  # .hydra at a run's start; .hydra/resume-<n> for a resume or a relaunch in a run's directory
+  output_subdir: ${hydra_subdir:${resume},${hydra.runtime.output_dir}}
   sweep:
     dir: runs
     subdir: ${env.task}/${run_label:${method},${phase_reward},${relay.num_segments},${preset}}/${heuristic_id:${heuristic.variant},${heuristic.source}}/seed${seed}

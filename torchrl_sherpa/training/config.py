@@ -216,7 +216,7 @@ class SherpaConfig:
     device: str = "cpu"  #: cpu | cuda | cuda:<n> | auto (CUDA when present)
     progress_bar: bool = True
     resume: Optional[str] = None  #: auto (latest checkpoint of this run directory, if any) | <run dir>
-    force: bool = False  #: rerun even if the run directory already holds summary.json
+    force: bool = False  #: start the run over (its earlier checkpoints, summaries, evaluations and scalars removed)
     #: SHERPA+PR: add the heuristic's phase rewards (eq. 9-11) to the training reward
     phase_reward: bool = False
     env: EnvConfig = field(default_factory=EnvConfig)

@@ -165,11 +165,13 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         return losses.detach()
 
     def state_dict(self) -> dict[str, Any]:
-        return {"skipped": self.skipped, "updates": self.updates}
+        return {"skipped": self.skipped, "updates": self.updates, "recent": list(self._recent)}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.skipped = int(state_dict.get("skipped", 0))
         self.updates = int(state_dict.get("updates", 0))
+        self._recent.clear()
+        self._recent.extend(bool(b) for b in state_dict.get("recent", ()))
 
 
 def eval_seed(seed: int, frames: int) -> int:
@@ -355,10 +357,21 @@ class CheckpointHook:
         self.next_save = (frames // self.every_frames + 1) * self.every_frames if self.every_frames > 0 else 0
         self.seconds = 0.0
         self.last: Path | None = None
+        self.last_frames: int | None = None
 
     def save(self) -> Path:
+        """Writes a checkpoint at the current frame, unless the last one written is of this frame
+        (a run's closing save after its periodic one). A non-finite loss still pending its check
+        (``compile.check_every`` > 1) raises first: no checkpoint holds weights it has stepped."""
+        frames = self.run.trainer.collected_frames
+        if self.last is not None and self.last_frames == frames and self.last.is_dir():
+            return self.last
+        stepper = self.run.state.parts.get("stepper")
+        if callable(getattr(stepper, "check_nonfinite", None)):
+            stepper.check_nonfinite(self.run.trainer)
         t0 = time.perf_counter()
-        self.last = self.run.state.save(self.run.rundir.checkpoints_dir, self.run.trainer.collected_frames, self.keep)
+        self.last = self.run.state.save(self.run.rundir.checkpoints_dir, frames, self.keep)
+        self.last_frames = frames
         self.seconds += time.perf_counter() - t0
         return self.last
 

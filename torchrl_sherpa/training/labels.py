@@ -138,8 +138,9 @@ def resumed_run_path(resume: str | None) -> Path | None:
 def register_resolvers() -> None:
     """Registers ``${run_label:method,phase_reward,num_segments}``, ``${heuristic_id:variant,source}``
     and ``${run_dir:resume,default}`` with OmegaConf (idempotent), for ``hydra.run.dir``, and
-    ``${hydra_subdir:resume}`` for ``hydra.output_subdir``: a ``resume=<run dir>`` keeps its
-    Hydra record in ``.hydra/resume/``, so the start's ``.hydra/`` stays as it was."""
+    ``${hydra_subdir:resume,output_dir}`` for ``hydra.output_subdir`` (:func:`hydra_subdir`: a
+    resumed or relaunched job keeps its Hydra record in ``.hydra/resume-<n>/``, so the start's
+    ``.hydra/`` stays as it was)."""
     if not OmegaConf.has_resolver("run_label"):
         OmegaConf.register_new_resolver(
             "run_label", lambda m, pr, n, p=None: run_label(m, str(pr).lower() == "true", int(n), p)
@@ -149,9 +150,38 @@ def register_resolvers() -> None:
     if not OmegaConf.has_resolver("run_dir"):
         OmegaConf.register_new_resolver("run_dir", run_dir_for)
     if not OmegaConf.has_resolver("hydra_subdir"):
-        OmegaConf.register_new_resolver(
-            "hydra_subdir", lambda resume: ".hydra" if resumed_run_path(resume) is None else ".hydra/resume"
-        )
+        OmegaConf.register_new_resolver("hydra_subdir", hydra_subdir)
+
+
+_SUBDIRS: dict[str, str] = {}
+
+
+def hydra_subdir(resume: str | None, output_dir: str | None = None) -> str:
+    """``${hydra_subdir:${resume},${hydra.runtime.output_dir}}``: where Hydra keeps a job's
+    record. ``.hydra`` for a run's start; ``.hydra/resume-<n>`` (the next free ``n``) for a
+    ``resume=<run dir>``, and for any job in a directory that already holds a run's
+    ``config.yaml`` (``resume=auto``, which a sweep passes, or a relaunch), so that no later job
+    overwrites the start's ``.hydra/`` or an earlier resume's record. The answer is kept per
+    directory: Hydra reads the value more than once in a job.
+
+    Examples:
+        >>> import tempfile
+        >>> d = tempfile.mkdtemp()
+        >>> hydra_subdir(None, d), hydra_subdir("auto", d)
+        ('.hydra', '.hydra')
+        >>> _ = (Path(d) / "config.yaml").write_text("seed: 0")
+        >>> _SUBDIRS.clear(); hydra_subdir("auto", d), hydra_subdir("auto", d)
+        ('.hydra/resume-1', '.hydra/resume-1')
+    """
+    resumed = resumed_run_path(resume) is not None
+    if output_dir is None:
+        return ".hydra/resume" if resumed else ".hydra"
+    if not resumed and not (Path(output_dir) / "config.yaml").is_file():
+        return ".hydra"
+    if output_dir not in _SUBDIRS:
+        taken = {p.name for p in (Path(output_dir) / ".hydra").glob("resume*")}
+        _SUBDIRS[output_dir] = f".hydra/resume-{next(n for n in range(1, len(taken) + 2) if f'resume-{n}' not in taken)}"
+    return _SUBDIRS[output_dir]
 
 
 def run_dir_for(resume: str | None, default: str) -> str:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -45,7 +46,7 @@ RESUME_SAFE_KEYS = (
 #: a run's record: what :meth:`RunDir.copy_record` copies (relative globs; checkpoints, videos,
 #: W&B folders and the lock stay behind)
 RECORD_PATTERNS = (
-    "config.yaml", "config.resume-*.yaml", "summary.json", "summary_*frames.json", "eval_*.json", ".hydra/*.yaml",
+    "config.yaml", "config.resume-*.yaml", "summary.json", "summary_*frames.json", "eval_*.json", ".hydra/**/*.yaml",
     "*.log", "*/scalars/**/*.csv",
 )
 #: the patterns whose files ``max_bytes`` may leave out (the report reads none of them; the
@@ -139,7 +140,8 @@ class RunDir:
             for old in self.path.glob("config.resume-*.yaml"):
                 old.unlink()
             return _atomic_write(self.config_path, OmegaConf.to_yaml(cfg))
-        changes = config_changes(self.read_config(), cfg)
+        # against what the run goes on with now: a later resume that sets a key back is recorded too
+        changes = config_changes(self.current_config(), cfg)
         if not changes:
             return self.config_path
         n = len(list(self.path.glob("config.resume-*.yaml"))) + 1
@@ -200,6 +202,61 @@ class RunDir:
         self.path.mkdir(parents=True, exist_ok=True)
         summary.run_dir = str(self.path)
         return _atomic_write(self.summary_path, json.dumps(summary.to_dict(), indent=2))
+
+    def clear_outputs(self) -> list[str]:
+        """Removes what a run wrote here (checkpoints, summaries, evaluations, resume configs,
+        logged CSV scalars), for ``force=true``, which starts the run over; the Hydra folder and
+        the text log stay. Returns what kinds it removed.
+
+        Examples:
+            >>> import tempfile
+            >>> rd = RunDir(tempfile.mkdtemp())
+            >>> (rd.path / "exp/scalars").mkdir(parents=True)
+            >>> _ = (rd.path / "summary.json").write_text("{}")
+            >>> rd.clear_outputs(), sorted(p.name for p in rd.path.iterdir())
+            (['summaries', 'scalars'], ['exp'])
+        """
+        removed = []
+        if self.checkpoints_dir.is_dir():
+            shutil.rmtree(self.checkpoints_dir)
+            removed.append("checkpoints")
+        for kind, pattern in (("summaries", "summary*.json"), ("evaluations", "eval_*.json"),
+                              ("resume configs", "config.resume-*.yaml")):
+            files = list(self.path.glob(pattern))
+            for f in files:
+                f.unlink()
+            if files:
+                removed.append(kind)
+        scalars = [d for d in self.path.glob("*/scalars") if d.is_dir()]
+        for d in scalars:
+            shutil.rmtree(d)
+        if scalars:
+            removed.append("scalars")
+        return removed
+
+    def set_aside_newer(self, frames: int) -> list[str]:
+        """Moves the checkpoints newer than ``frames`` into ``checkpoints/set_aside/`` (a resume
+        from an older checkpoint starts another timeline: ``resume=auto`` must not go back to the
+        abandoned one later); returns their names.
+
+        Examples:
+            >>> import tempfile
+            >>> rd = RunDir(tempfile.mkdtemp())
+            >>> for f in (100, 200, 300):
+            ...     (rd.checkpoints_dir / f"ckpt_{f:012d}").mkdir(parents=True)
+            ...     _ = (rd.checkpoints_dir / f"ckpt_{f:012d}" / "state.pt").write_bytes(b"")
+            >>> rd.set_aside_newer(100), [c.name for c in rd.checkpoints()]
+            (['ckpt_000000000200', 'ckpt_000000000300'], ['ckpt_000000000100'])
+        """
+        newer = [c for c in self.checkpoints() if int(c.name.split("_")[-1]) > int(frames)]
+        aside = self.checkpoints_dir / "set_aside"
+        for c in newer:
+            aside.mkdir(exist_ok=True)
+            target = aside / c.name
+            if target.exists():
+                shutil.rmtree(target)
+            os.replace(c, target)
+        return [c.name for c in newer]
 
     def keep_summary_aside(self, frames: int) -> Path:
         """Move ``summary.json`` to ``summary_<frames>frames.json`` (a finished run going on to a

@@ -51,6 +51,20 @@ class _Generators:
             self.generators[k].set_state(s)
 
 
+class _GlobalRNG(GlobalRNGState):
+    """TorchRL's process-global RNG state, restorable where the checkpoint's accelerator is
+    absent (``device`` is a key a resume may change): a CUDA run resumed on a CPU machine goes on
+    without the CUDA generators' state, with a warning, where TorchRL's raises."""
+
+    def load_state_dict(self, state_dict) -> None:
+        state = dict(state_dict)
+        if "torch_cuda" in state and not torch.cuda.is_available():
+            del state["torch_cuda"]
+            log.warning("the checkpoint holds CUDA RNG state, but CUDA is not available here: the CPU, numpy "
+                        "and Python RNGs are restored, the CUDA ones are not")
+        super().load_state_dict(state)
+
+
 @dataclass
 class RunState:
     """A run's stateful parts, by name; :meth:`save` writes them all, :meth:`restore` reads them.
@@ -79,12 +93,15 @@ class RunState:
     generators: dict[str, torch.Generator] = field(default_factory=dict)
     buffers: dict[str, Any] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    #: parts a checkpoint written before they were saved may lack: restored where present, left
+    #: as built (with a note in the log) where not
+    optional: tuple[str, ...] = ()
 
     def _all_parts(self) -> dict[str, Any]:
         parts = dict(self.parts)
         parts.update({k: _Attr(obj, *names) for k, (obj, *names) in self.attrs.items()})
         parts["generators"] = _Generators(self.generators)
-        parts["global_rng"] = GlobalRNGState()
+        parts["global_rng"] = _GlobalRNG()
         return parts
 
     def state_dict(self, frames: int) -> dict[str, Any]:
@@ -120,11 +137,14 @@ class RunState:
         parts = self._all_parts()
         if "parts" not in state:
             state["parts"] = _legacy_parts(state)
-        missing = [k for k in parts if k not in state["parts"]]
+        missing = [k for k in parts if k not in state["parts"] and k not in self.optional]
         if missing:
             raise CheckpointError(f"Checkpoint {checkpoint} lacks the state of {', '.join(missing)}.")
         for k, p in parts.items():
-            p.load_state_dict(state["parts"][k])
+            if k in state["parts"]:
+                p.load_state_dict(state["parts"][k])
+            else:
+                log.info("checkpoint %s predates saving %s: it goes on as built", checkpoint, k)
         return state
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import logging
 import os
 import random
-import shutil
 import signal
 import time
 from dataclasses import dataclass, field
@@ -191,9 +190,13 @@ def build_run(
         cfg,
         parts={"loss": parts.loss, "optimizer": optimizer, "policy": parts.policy, "stepper": stepper,
                "eval": eval_hook},
-        attrs={"target_updater": (target_updater, "counter"), "replay": (parts.replay, "routed_frames")},
+        attrs={"target_updater": (target_updater, "counter"), "replay": (parts.replay, "routed_frames"),
+               # TorchRL's own counters: the optim_steps scalar and the logging schedule go on
+               "trainer": (trainer, "_optim_count", "_last_log"),
+               **({} if critics is None else {"critics": (critics, "next_frames", "outside_since", "first_outside")})},
         generators={"relay": generator, "replay": rb_gen},
         buffers=parts.replay.buffers(), meta={"critic_outside_frame": lambda: getattr(critics, "first_outside", None)},
+        optional=("trainer", "critics"),
     )
     for name in ("policy", "stepper"):
         trainer.register_module(name, state.parts[name])
@@ -286,20 +289,26 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, overrides: Sequence[str] 
         log.info("%s exists: this run is complete, returning its summary", rundir.summary_path)
         return done.to_dict()
     with rundir.lock():
-        if more is not None:  # the old summary is kept beside, and the run reads as in progress
-            rundir.keep_summary_aside(done.total_frames)
-            log.info("%s finished at %d frames: going on to %d", rundir.path, done.total_frames, more)
         for partial in remove_partial(rundir.checkpoints_dir):
             log.warning("removed %s, a checkpoint whose writing was cut off", partial)
         ckpt_path, head = resume_point(rundir, cfg.get("resume"), explicit)
         if head is not None and "config" in head:
             cfg = OmegaConf.merge(OmegaConf.structured(SherpaConfig), resume_config(head["config"], cfg, overrides))
             validate_config(cfg)
+        if head is not None:
+            RunState(cfg).check_config(head, ckpt_path)
+        # only once the resume is accepted: a refused one leaves a finished run as it was
+        if more is not None:  # the old summary is kept beside, and the run reads as in progress
+            rundir.keep_summary_aside(done.total_frames)
+            log.info("%s finished at %d frames: going on to %d", rundir.path, done.total_frames, more)
         if not get_method(cfg.method).learns:
             return _heuristic_only(cfg, rundir).to_dict()
         if head is not None:
-            RunState(cfg).check_config(head, ckpt_path)
             log.info("resuming %s from %s (frame %d)", rundir.path, ckpt_path, int(head["frames"]))
+            if explicit is not None:
+                for moved in rundir.set_aside_newer(int(head["frames"])):
+                    log.warning("resuming from the older %s: the newer %s is set aside, so that resume=auto "
+                                "goes on with this timeline", ckpt_path.name, moved)
         else:
             _fresh_start(cfg, rundir)
         rundir.write_config(cfg, fresh=head is None)
@@ -312,18 +321,21 @@ def _mean(xs: list[float]) -> float | None:
 
 def _fresh_start(cfg: DictConfig, rundir: RunDir) -> None:
     """A start without ``resume`` in a directory that holds a run's checkpoints: refused, unless
-    ``force=true`` (which removes them), so that no trained state is lost by accident."""
+    ``force=true`` (which starts it over: it removes the earlier run's checkpoints, summaries,
+    evaluations and logged scalars, so that none of them is read as the new run's), so that no
+    trained state is lost by accident."""
     ckpts = rundir.checkpoints()
-    if not ckpts:
+    if cfg.get("force", False):
+        removed = rundir.clear_outputs()
+        if removed:
+            log.warning("force=true: removed the earlier run's %s in %s", ", ".join(removed), rundir.path)
         return
-    if not cfg.get("force", False):
+    if ckpts:
         raise CheckpointError(
             f"{rundir.path} holds a run ({len(ckpts)} checkpoint(s), the newest {ckpts[-1].name}): "
             f"continue it with resume={rundir.path} (or resume=auto), or start it over with force=true "
-            "(which removes its checkpoints)."
+            "(which removes its checkpoints, summaries, evaluations and logged scalars)."
         )
-    log.warning("force=true: removing the checkpoints of the earlier run in %s", rundir.path)
-    shutil.rmtree(rundir.checkpoints_dir)
 
 
 def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) -> RunSummary:
