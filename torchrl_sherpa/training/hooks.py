@@ -56,7 +56,7 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
     Examples:
         >>> stepper = GuardedOptimizationStepper("skip", {"loss_actor": 2})
         >>> stepper.state_dict()
-        {'skipped': 0, 'updates': 0}
+        {'skipped': 0, 'updates': 0, 'recent': []}
     """
 
     def __init__(self, on_nonfinite: str = "raise", delayed_terms: dict[str, int] | None = None,

@@ -9,6 +9,8 @@
   :meth:`~torchrl_sherpa.training.RunDir.write_config`); any other key whose value differs is
   refused, listing each with its old and new value. ``resume=<run dir>`` alone continues the run
   exactly as it was configured.
+* :func:`fresh_start` refuses a start without ``resume`` where a run's checkpoints are, or,
+  with ``force=true``, clears the earlier run's outputs.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from torchrl_sherpa.checkpoint import CheckpointError, verify_checkpoint
 from torchrl_sherpa.training.labels import resumed_run_path
 from torchrl_sherpa.training.rundir import ResumeRefused, RunDir, refuse_unsafe
 
-__all__ = ["ResumeRefused", "extends_finished_run", "override_keys", "resume_config", "resume_point", "resume_target"]
+__all__ = ["ResumeRefused", "extends_finished_run", "fresh_start", "override_keys", "resume_config", "resume_point", "resume_target"]
 
 log = logging.getLogger(__name__)
 
@@ -152,3 +154,22 @@ def resume_config(stored: dict | DictConfig, cfg: DictConfig, overrides: Sequenc
     for key, (_, new) in changes.items():
         OmegaConf.update(base, key, new, force_add=True)
     return base
+
+
+def fresh_start(cfg: DictConfig, rundir: RunDir) -> None:
+    """A start without ``resume`` in a directory that holds a run's checkpoints: refused, unless
+    ``force=true`` (which starts it over: it removes the earlier run's checkpoints, summaries,
+    evaluations and logged scalars, so that none of them is read as the new run's), so that no
+    trained state is lost by accident."""
+    ckpts = rundir.checkpoints()
+    if cfg.get("force", False):
+        removed = rundir.clear_outputs()
+        if removed:
+            log.warning("force=true: removed the earlier run's %s in %s", ", ".join(removed), rundir.path)
+        return
+    if ckpts:
+        raise CheckpointError(
+            f"{rundir.path} holds a run ({len(ckpts)} checkpoint(s), the newest {ckpts[-1].name}): "
+            f"continue it with resume={rundir.path} (or resume=auto), or start it over with force=true "
+            "(which removes its checkpoints, summaries, evaluations and logged scalars)."
+        )

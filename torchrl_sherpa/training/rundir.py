@@ -6,7 +6,8 @@
   Everything that reads or writes those files goes through it (trainer, ``eval_run``,
   ``record``, ``report``).
 * :class:`RunSummary` is ``summary.json``, written in one place (:meth:`RunDir.write_summary`).
-* What a checkpoint holds is :class:`~torchrl_sherpa.training.state.RunState`'s.
+* What a checkpoint holds is :class:`~torchrl_sherpa.training.state.RunState`'s; what a resume may
+  change, :mod:`~torchrl_sherpa.training.configdiff`'s (re-exported here).
 """
 
 from __future__ import annotations
@@ -17,31 +18,17 @@ import os
 import shutil
 import time
 from pathlib import Path
-from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_sherpa.checkpoint import CheckpointError, list_checkpoints
+from torchrl_sherpa.checkpoint import list_checkpoints
+from torchrl_sherpa.training.configdiff import RESUME_SAFE_KEYS, ResumeRefused, config_changes, refuse_unsafe
 from torchrl_sherpa.training.summary import RunSummary
 
 __all__ = [
     "RECORD_PATTERNS", "RESUME_SAFE_KEYS", "ResumeRefused", "RunDir", "RunDirLocked", "RunSummary",
     "archive_runs", "config_changes", "refuse_unsafe",
 ]
-
-#: config keys a resume may change (recorded in ``config.resume-<n>.yaml``); any other
-#: difference from the run's stored config is refused
-RESUME_SAFE_KEYS = (
-    "resume", "force", "progress_bar", "device", "collector.total_frames", "eval.every_frames",
-    "eval.video_every", "eval.stop_at_success", "eval.heuristic_baseline", "checkpoint.every_frames",
-    "checkpoint.keep", "logger.backend", "logger.project", "logger.exp_name", "logger.log_interval",
-    "logger.init_timeout", "logger.group", "logger.tags", "logger.job_type",
-    # the update's speed options compute the same update (tests/test_compile.py)
-    "compile.fused", "compile.update", "compile.mode", "compile.cudagraphs", "compile.warmup", "compile.check_every",
-    # where the envs step (a worker or this process), not what is collected or computed
-    "collector.asynchronous",
-)
-
 
 #: a run's record: what :meth:`RunDir.copy_record` copies (relative globs; checkpoints, videos,
 #: W&B folders and the lock stay behind)
@@ -54,39 +41,6 @@ RECORD_PATTERNS = (
 _CAPPED = ("*.log", "*/scalars/**/*.csv")
 #: written by :meth:`RunDir.copy_record` into the copy: where it came from, when, the last checkpoint
 RECORD_FILE = "record.json"
-
-
-def _flat(container: dict, prefix: str = "") -> dict[str, Any]:
-    out = {}
-    for k, v in container.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flat(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
-def config_changes(old: DictConfig | dict, new: DictConfig | dict, known_only: bool = False) -> dict[str, tuple[Any, Any]]:
-    """``{dotted key: (old, new)}`` for every leaf that differs (``hydra`` keys ignored).
-
-    ``known_only``: leave out keys ``old`` lacks (a field added to the schema since ``old`` was
-    written takes its default; comparing it would refuse every older run).
-
-    Examples:
-        >>> config_changes({"a": {"b": 1, "c": 2}}, {"a": {"b": 1, "c": 3}, "d": 4})
-        {'a.c': (2, 3), 'd': (None, 4)}
-        >>> config_changes({"a": 1}, {"a": 1, "d": 4}, known_only=True)
-        {}
-    """
-    def plain(c):
-        c = OmegaConf.to_container(c, resolve=True) if isinstance(c, DictConfig) else dict(c)
-        c.pop("hydra", None)
-        return _flat(c)
-
-    a, b = plain(old), plain(new)
-    keys = set(a) if known_only else set(a) | set(b)
-    return {k: (a.get(k), b.get(k)) for k in sorted(keys) if a.get(k) != b.get(k)}
 
 
 class RunDirLocked(RuntimeError):
@@ -424,16 +378,3 @@ def _atomic_write(path: Path, text: str) -> Path:
     tmp.write_text(text)
     os.replace(tmp, path)
     return path
-
-
-class ResumeRefused(CheckpointError):
-    """A resume that would change what the run is (the message lists each key, old -> new)."""
-
-
-def refuse_unsafe(changes: dict[str, tuple[Any, Any]], what: str) -> None:
-    """Raises :class:`ResumeRefused` listing the ``changes`` outside :data:`RESUME_SAFE_KEYS`."""
-    refused = {k: v for k, v in changes.items() if k not in RESUME_SAFE_KEYS}
-    if refused:
-        listed = "; ".join(f"{k}: {old!r} -> {new!r}" for k, (old, new) in refused.items())
-        raise ResumeRefused(f"{what} ({listed}). A resume may change only {', '.join(RESUME_SAFE_KEYS)}; "
-                            "start a new run directory for the others.")

@@ -26,7 +26,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from torchrl.trainers import Trainer
 
-from torchrl_sherpa.checkpoint import CheckpointError, remove_partial
+from torchrl_sherpa.checkpoint import remove_partial
 from torchrl_sherpa.envs import make_env, task_spec
 from torchrl_sherpa.evaluation import evaluate
 from torchrl_sherpa.heuristics import build_heuristic
@@ -42,7 +42,8 @@ from torchrl_sherpa.training.labels import config_label, heuristic_id
 from torchrl_sherpa.training.observers import attach_observers
 from torchrl_sherpa.training.signals import GracefulStop
 from torchrl_sherpa.training.methods import BuildContext, build_method, get_method
-from torchrl_sherpa.training.resume import extends_finished_run, resume_config, resume_point, resume_target
+from torchrl_sherpa.training.resume import (extends_finished_run, fresh_start, resume_config, resume_point,
+                                           resume_target)
 from torchrl_sherpa.training.rundir import RunDir, RunSummary
 from torchrl_sherpa.training.state import RunState
 from torchrl_sherpa.training.validation import validate_config
@@ -310,32 +311,13 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, overrides: Sequence[str] 
                     log.warning("resuming from the older %s: the newer %s is set aside, so that resume=auto "
                                 "goes on with this timeline", ckpt_path.name, moved)
         else:
-            _fresh_start(cfg, rundir)
+            fresh_start(cfg, rundir)
         rundir.write_config(cfg, fresh=head is None)
         return _run(cfg, rundir, ckpt_path, head or {}).to_dict()
 
 
 def _mean(xs: list[float]) -> float | None:
     return round(sum(xs) / len(xs), 2) if xs else None
-
-
-def _fresh_start(cfg: DictConfig, rundir: RunDir) -> None:
-    """A start without ``resume`` in a directory that holds a run's checkpoints: refused, unless
-    ``force=true`` (which starts it over: it removes the earlier run's checkpoints, summaries,
-    evaluations and logged scalars, so that none of them is read as the new run's), so that no
-    trained state is lost by accident."""
-    ckpts = rundir.checkpoints()
-    if cfg.get("force", False):
-        removed = rundir.clear_outputs()
-        if removed:
-            log.warning("force=true: removed the earlier run's %s in %s", ", ".join(removed), rundir.path)
-        return
-    if ckpts:
-        raise CheckpointError(
-            f"{rundir.path} holds a run ({len(ckpts)} checkpoint(s), the newest {ckpts[-1].name}): "
-            f"continue it with resume={rundir.path} (or resume=auto), or start it over with force=true "
-            "(which removes its checkpoints, summaries, evaluations and logged scalars)."
-        )
 
 
 def _run(cfg: DictConfig, rundir: RunDir, ckpt_path: Path | None, head: dict) -> RunSummary:
