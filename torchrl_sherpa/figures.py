@@ -215,17 +215,18 @@ def plot_critics(cells, task: str, variant: str, path: Path) -> Path | None:
     import matplotlib.pyplot as plt
     from matplotlib.ticker import FuncFormatter
 
-    ranged = any(run_scalar(r, "critic/q_max") is not None for _, runs in panels for _, r, _ in runs)
     cols = min(4, len(panels))
     blocks = -(-len(panels) // cols)
-    per = 2 if ranged else 1
-    fig, axes = plt.subplots(blocks * per, cols, figsize=(max(6.0, 4.0 * cols), 3.0 * blocks * per + 0.5), dpi=100,
-                             squeeze=False)
+    ranged = [any(run_scalar(r, "critic/q_max") is not None for k in range(b * cols, min((b + 1) * cols, len(panels)))
+                  for _, r, _ in panels[k][1]) for b in range(blocks)]
+    first_row = [sum(1 + int(x) for x in ranged[:b]) for b in range(blocks)]  # a value row only where a panel has one
+    rows = first_row[-1] + 1 + int(ranged[-1])
+    fig, axes = plt.subplots(rows, cols, figsize=(max(6.0, 4.0 * cols), 3.0 * rows + 0.5), dpi=100, squeeze=False)
     steps = FuncFormatter(lambda v, _: f"{v / 1000:g}k" if v else "0")
     losses = np.concatenate([_finite(*loss, positive=True)[1] for _, runs in panels for _, _, loss in runs])
     shared = (float(losses.min()) / 1.5, float(losses.max()) * 1.5)  # one scale: a diverged run stands out
     for k, (lab, runs) in enumerate(panels):
-        top = axes[(k // cols) * per, k % cols]
+        top = axes[first_row[k // cols], k % cols]
         for i, (seed, r, (x, y)) in enumerate(sorted(runs, key=lambda t: t[0])):
             fx, fy = _finite(x, y, positive=True)
             top.plot(fx, fy, color=f"C{i}", lw=1, marker="." if fx.size == 1 else None, label=f"seed {seed}")
@@ -237,8 +238,8 @@ def plot_critics(cells, task: str, variant: str, path: Path) -> Path | None:
         top.set_ylim(*shared)
         top.set_title(lab, fontsize=9)
         top.set_ylabel("critic loss", fontsize=8)
-        if ranged:
-            low = axes[(k // cols) * per + 1, k % cols]
+        if ranged[k // cols]:
+            low = axes[first_row[k // cols] + 1, k % cols]
             edges, drawn = set(), False
             for i, (seed, r, _) in enumerate(sorted(runs, key=lambda t: t[0])):
                 hi, lo = run_scalar(r, "critic/q_max"), run_scalar(r, "critic/q_min")
@@ -263,10 +264,10 @@ def plot_critics(cells, task: str, variant: str, path: Path) -> Path | None:
         top.grid(alpha=0.3)
         top.legend(fontsize=7, loc="best")
     for k in range(len(panels), blocks * cols):
-        for j in range(per):
-            axes[(k // cols) * per + j, k % cols].set_visible(False)
+        for j in range(1 + int(ranged[-1])):
+            axes[first_row[-1] + j, k % cols].set_visible(False)
     fig.suptitle(f"{task}: the critics over env steps ({variant} heuristic)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.98))  # room for the title
     fig.savefig(path)
     plt.close(fig)
     return path

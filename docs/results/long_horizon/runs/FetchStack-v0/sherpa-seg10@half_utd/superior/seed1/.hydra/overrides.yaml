@@ -1,0 +1,6 @@
+- env.task=FetchStack-v0
+- +method_label=sherpa-seg10@half_utd
+- seed=1
+- resume=auto
+- collector.total_frames=200000
+- progress_bar=False

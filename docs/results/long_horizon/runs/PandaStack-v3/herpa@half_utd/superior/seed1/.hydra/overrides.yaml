@@ -1,0 +1,6 @@
+- env.task=PandaStack-v3
+- +method_label=herpa@half_utd
+- seed=1
+- resume=auto
+- collector.total_frames=200000
+- progress_bar=False
