@@ -217,11 +217,10 @@ def test_a_checkpoint_holds_the_trainers_counters_and_the_critic_monitor(stopped
     assert fresh.trainer.collected_frames == 200
 
 
-def test_a_cuda_runs_rng_state_restores_on_a_machine_without_cuda(caplog):
+def test_a_cuda_runs_rng_state_restores_on_a_machine_without_cuda(caplog, monkeypatch):
     from torchrl_sherpa.training.state import _GlobalRNG
 
-    if torch.cuda.is_available():
-        pytest.skip("this machine has CUDA: the state would load as it is")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # a machine without CUDA, here or on a GPU host
     torch.manual_seed(0)
     state = {**_GlobalRNG().state_dict(), "torch_cuda": [torch.zeros(16, dtype=torch.uint8)]}
     expected = torch.rand(3)
