@@ -15,6 +15,7 @@ from torchrl_sherpa.metrics import wilson_interval
 
 __all__ = [
     "Evaluation",
+    "check_gamma",
     "evaluate",
     "episode_outcomes",
     "episode_successes",
@@ -118,9 +119,17 @@ def _single_episode(env: EnvBase, policy, max_steps: int, callback) -> TensorDic
     return torch.stack(steps, td.ndim)
 
 
-def _check_gamma(gamma) -> None:
+def check_gamma(gamma, default: str = "") -> None:
+    """``gamma`` (the outcomes' discount) is a number in [0, 1]; ``default`` says what a null gives.
+
+    Examples:
+        >>> check_gamma(0.95)
+        >>> check_gamma(True)
+        Traceback (most recent call last):
+        ValueError: gamma=True: the outcomes' discount must be a number in [0, 1].
+    """
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 <= float(gamma) <= 1.0:
-        raise ValueError(f"gamma must be a number in [0, 1], got {gamma!r}.")
+        raise ValueError(f"gamma={gamma!r}: the outcomes' discount must be a number in [0, 1]{default}.")
 
 
 def milestone_checks(heuristic):
@@ -176,7 +185,7 @@ def episode_outcomes(rollout: TensorDictBase, gamma: float, milestones=None) -> 
         >>> out["steps_to_success"].tolist()
         [2]
     """
-    _check_gamma(gamma)
+    check_gamma(gamma)
     if rollout.ndim == 1:
         rollout = rollout.unsqueeze(0)
     batch = rollout.batch_size
@@ -315,7 +324,7 @@ def evaluate(
         >>> ev.episodes, ev.success
         (4, 1.0)
     """
-    _check_gamma(gamma)  # before playing any episode
+    check_gamma(gamma)  # before playing any episode
     rounds = _rounds(env, policy, num_episodes, max_steps, exploration, callback)
     return Evaluation(torch.cat([episode_outcomes(td, gamma, milestones) for td in rounds]), float(gamma))
 

@@ -32,7 +32,7 @@ from torchrl_sherpa.counts import is_count
 from torchrl_sherpa import evaluation as evaluation_module
 from torchrl_sherpa.checkpoint import CheckpointError, load_checkpoint
 from torchrl_sherpa.envs import make_env, task_spec
-from torchrl_sherpa.evaluation import evaluate, first_other_episode, milestone_checks
+from torchrl_sherpa.evaluation import check_gamma, evaluate, first_other_episode, milestone_checks
 from torchrl_sherpa.heuristics import build_heuristic
 from torchrl_sherpa.metrics import mcnemar_exact, paired_counts
 from torchrl_sherpa.training.labels import config_label, heuristic_id
@@ -145,12 +145,6 @@ def evaluate_heuristic(
         env.close()
     return {"task": task, "variant": heuristic_id(variant, source), "source": source, "seed": seed,
             "milestone_names": _names(heuristic), **played.to_dict(outcomes=outcomes_gamma is not None)}
-
-
-def _check_gamma_value(gamma) -> None:
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 <= float(gamma) <= 1.0:
-        raise ValueError(f"gamma={gamma!r}: the outcomes' discount must be a number in [0, 1] "
-                         "(or null: the run's optim.gamma).")
 
 
 def check_counts(episodes, num_envs) -> None:
@@ -311,7 +305,7 @@ def evaluate_run(
     task = cfg.env.task
     path = _checkpoint(rundir, checkpoint)
     if gamma is not None:
-        _check_gamma_value(gamma)
+        check_gamma(gamma, " (or null: the run's optim.gamma)")
     gamma = float(cfg.optim.gamma) if gamma is None else float(gamma)
     n = math.ceil(episodes / num_envs) * num_envs
     milestones = _milestones_of(cfg, seed)
